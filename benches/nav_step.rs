@@ -3,8 +3,8 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::Vector2;
-use onav_rt_loop::law::{step, Human, LawState, Observation, RobotPose};
-use onav_rt_loop::params::NavParams;
+use onav_nav::law::{step, Human, LawState, Observation, RobotPose};
+use onav_nav::params::NavParams;
 
 fn crowd(n: usize) -> Vec<Human> {
     (0..n)

@@ -12,7 +12,7 @@ mod support;
 use std::time::{Duration, Instant};
 
 use onav_bus::{Body, DriveMode, MocapFrame, TrialEventKind};
-use onav_ingest::vicon::{self, ViconObject, HEADER_LEN, OBJECT_ITEM_LEN};
+use onav_wire::vicon::{self, ViconObject, HEADER_LEN, OBJECT_ITEM_LEN};
 use support::*;
 
 const PERIOD_NS: u64 = 10_000_000;

@@ -558,7 +558,7 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
     let mut peer = support::Proc::spawn_with(
         "peer",
         std::process::Command::new(common::python())
-            .arg(common::root().join("drive/tests/cmd_vel_peer.py"))
+            .arg(common::root().join("tests/py/cmd_vel_peer.py"))
             .args(["--topic", "rt/cmd_vel", "--type", "Twist", "--domain", "0"]),
         prefix.as_str(),
     );

@@ -25,7 +25,7 @@ fn run_trial_with_peer(
         format!("rt/{namespace}/cmd_vel")
     };
     let mut peer = Command::new(python())
-        .arg(root().join("drive/tests/cmd_vel_peer.py"))
+        .arg(root().join("tests/py/cmd_vel_peer.py"))
         .args(["--topic", &topic, "--type", message, "--domain", "0"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())

@@ -3,7 +3,7 @@
 
 mod common;
 
-use onav::config::StackConfig;
+use onav_launch::config::StackConfig;
 
 #[test]
 fn every_shipped_stack_config_parses_in_every_process() {

@@ -16,12 +16,12 @@
 //! assert_eq!(frame.body_by_name("jackal").map(|b| b.id), Some(0));
 //! ```
 
-pub mod clock;
 pub mod ipc;
 pub mod payload;
 
-pub use clock::monotonic_ns;
 pub use ipc::{Bus, BusError, Payload, Publisher, Subscriber, PREFIX_ENV};
+pub use onav_rt::clock;
+pub use onav_rt::monotonic_ns;
 pub use payload::*;
 
 /// Service names of the onav bus (the iceoryx2 prefix keeps runs apart, not these).

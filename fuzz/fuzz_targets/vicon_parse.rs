@@ -7,7 +7,7 @@ use libfuzzer_sys::fuzz_target;
 use onav_bus::MocapFrame;
 use onav_ingest::assemble::{Handled, Ingest};
 use onav_ingest::config::IngestConfig;
-use onav_ingest::vicon::{self, ViconDatagram, MAX_OBJECTS};
+use onav_wire::vicon::{self, ViconDatagram, MAX_OBJECTS};
 
 fuzz_target!(|data: &[u8]| {
     let mut datagram = ViconDatagram::new();

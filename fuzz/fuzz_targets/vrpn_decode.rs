@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use onav_ingest::vrpn::{self, MessageBody, PosQuat};
+use onav_wire::vrpn::{self, MessageBody, PosQuat};
 
 fuzz_target!(|data: &[u8]| {
     let _ = vrpn::check_cookie(data);

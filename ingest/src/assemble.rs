@@ -26,7 +26,8 @@
 //! time, so `source_time_ns` is 0.
 //!
 //! ```
-//! use onav_ingest::{assemble::{Handled, Ingest}, config::IngestConfig, vicon};
+//! use onav_ingest::{assemble::{Handled, Ingest}, config::IngestConfig};
+//! use onav_wire::vicon;
 //! let mut ingest = Ingest::new(&IngestConfig::with_bodies(&["jackal", "human1"]));
 //! let jackal = vicon::ViconObject::new("jackal", [1000.0, 2000.0, 0.0], [0.0, 0.0, 0.0]).unwrap();
 //! let mut buf = [0u8; 1024];
@@ -45,7 +46,7 @@ use std::net::{IpAddr, SocketAddr};
 use onav_bus::{Body, MocapFrame, MAX_BODIES};
 
 use crate::config::IngestConfig;
-use crate::vicon::{self, ViconDatagram, ViconError, NAME_LEN};
+use onav_wire::vicon::{self, ViconDatagram, ViconError, NAME_LEN};
 
 /// A backward step in frame numbers up to this many frames is a late (reordered) datagram;
 /// a larger one is the source restarting its counter.
@@ -418,7 +419,7 @@ fn same_ip(a: IpAddr, b: IpAddr) -> bool {
 #[allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
 mod tests {
     use super::*;
-    use crate::vicon::{encode, ViconObject};
+    use onav_wire::vicon::{encode, ViconObject};
 
     fn object(name: &str, pos_mm: [f64; 3], yaw: f64) -> ViconObject {
         ViconObject::new(name, pos_mm, [0.0, 0.0, yaw]).unwrap()

@@ -60,7 +60,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::{vicon, vrpn};
+use onav_wire::{vicon, vrpn};
 
 /// The settings of `onav-ingest`.
 #[derive(Clone, Debug, PartialEq, Deserialize)]

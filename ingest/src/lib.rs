@@ -1,16 +1,12 @@
-//! Motion-capture ingest: the Vicon Tracker UDP object stream, parsed and built
-//! ([`vicon`]), turned into bus frames ([`assemble`]), configured ([`config`]) and
-//! run as the `onav-ingest` process ([`run`]); or, with `source_kind = "vrpn"`, a VRPN
-//! tracker client (the protocol Vicon Tracker and OptiTrack Motive serve on TCP 3883:
-//! [`vrpn`], both directions) whose reports become the same frames ([`vrpn_client`]).
-//!
-//! The datagram format lives only in [`vicon`], both directions, so the sim's
-//! fake Vicon ([`vicon::encode`]) and ingest ([`vicon::parse`]) cannot drift; likewise the
-//! VRPN wire format lives only in [`vrpn`] ([`vrpn::decode`], fuzzable on any `&[u8]`, and
-//! [`vrpn::encode`], which the test servers use).
+//! Motion-capture ingest: datagrams of the Vicon Tracker UDP object stream (the format itself
+//! is `onav_wire::vicon`) turned into bus frames ([`assemble`]), configured ([`config`]) and
+//! run as the `onav-ingest` process's body ([`run`]); or, with `source_kind = "vrpn"`, a VRPN
+//! tracker client (the protocol Vicon Tracker and OptiTrack Motive serve on TCP 3883, whose
+//! wire format is `onav_wire::vrpn`) whose reports become the same frames ([`vrpn_client`]).
 //!
 //! ```
-//! use onav_ingest::{assemble::{Handled, Ingest}, config::IngestConfig, vicon};
+//! use onav_ingest::{assemble::{Handled, Ingest}, config::IngestConfig};
+//! use onav_wire::vicon;
 //!
 //! // The fake Vicon side: one object, padded to the configured buffer size.
 //! let human = vicon::ViconObject::new("human1", [4000.0, -500.0, 0.0], [0.0, 0.0, 3.0]).unwrap();
@@ -30,6 +26,4 @@
 pub mod assemble;
 pub mod config;
 pub mod run;
-pub mod vicon;
-pub mod vrpn;
 pub mod vrpn_client;

@@ -58,7 +58,7 @@
 //!
 //! ```
 //! use onav_ingest::config::{VrpnConfig, VrpnSensor};
-//! use onav_ingest::vrpn::{self, Message, MessageBody, PosQuat, Timestamp};
+//! use onav_wire::vrpn::{self, Message, MessageBody, PosQuat, Timestamp};
 //! use onav_ingest::vrpn_client::VrpnSource;
 //!
 //! let config = VrpnConfig::new("127.0.0.1", vec![VrpnSensor::new("Tracker0", 0, "jackal")]);
@@ -98,7 +98,7 @@ use onav_bus::ipc::{Bus, BusError, Publisher};
 use onav_bus::{monotonic_ns, Body, MocapFrame};
 
 use crate::config::{ConfigError, IngestConfig, VrpnConfig};
-use crate::vrpn::{self, Message, MessageBody, PosQuat, Timestamp, VrpnError, MAX_IDS};
+use onav_wire::vrpn::{self, Message, MessageBody, PosQuat, Timestamp, VrpnError, MAX_IDS};
 
 /// Longest a socket read (or a disconnected wait) lasts before the loop looks at its timers and
 /// the shutdown flag again.

@@ -10,7 +10,7 @@ use std::net::SocketAddr;
 use onav_bus::MocapFrame;
 use onav_ingest::assemble::{Handled, Ingest};
 use onav_ingest::config::IngestConfig;
-use onav_ingest::vicon::{self, ViconObject};
+use onav_wire::vicon::{self, ViconObject};
 
 thread_local! {
     /// Allocations made by this thread (the test's), not the harness's other threads.

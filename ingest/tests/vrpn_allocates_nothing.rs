@@ -9,8 +9,8 @@ use std::cell::Cell;
 
 use onav_bus::MocapFrame;
 use onav_ingest::config::{VrpnConfig, VrpnSensor};
-use onav_ingest::vrpn::{self, Message, MessageBody, PosQuat, Timestamp};
 use onav_ingest::vrpn_client::VrpnSource;
+use onav_wire::vrpn::{self, Message, MessageBody, PosQuat, Timestamp};
 
 thread_local! {
     /// Allocations made by this thread (the test's), not the harness's other threads.

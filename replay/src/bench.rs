@@ -19,7 +19,7 @@
 //!    - `compute`: `compute_done_ns - input_received_ns`, every tick;
 //!    - `overruns` (the loop's count over the window) and `drops` (seq gaps on the command and
 //!      timing subscribers, and the loop's own `input_gaps` over the window).
-//! 4. The baseline: [`onav_rt_loop::sched::baseline`] in a thread with the same
+//! 4. The baseline: [`onav_rt::sched::baseline`] in a thread with the same
 //!    [`RtSettings`] applied by [`apply_rt_settings`], as many wake-ups as loop ticks measured.
 //! 5. `cyclictest` when installed, with the same priority, CPU, mlockall, interval and count.
 //!
@@ -41,7 +41,7 @@ use std::time::{Duration, Instant};
 use hdrhistogram::Histogram;
 use onav_bus::ipc::{run_prefix, Bus, BusError, Publisher, Subscriber};
 use onav_bus::{monotonic_ns, DriveCommand, MocapFrame, TickTiming};
-use onav_rt_loop::sched::{apply_rt_settings, baseline, RtReport, RtSettings, SettingOutcome};
+use onav_rt::sched::{apply_rt_settings, baseline, RtReport, RtSettings, SettingOutcome};
 use serde::Serialize;
 
 use crate::cyclictest::{self, CyclictestRun};

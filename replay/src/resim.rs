@@ -6,7 +6,7 @@
 //! frame the loop held). It goes through the loop's own [`Observer`] and the loop's own pure
 //! tick, [`LoopLaw::step`], with the parameters the trial ran with: the stack config attached to
 //! the file, its `[loop]` table as a [`LoopConfig`] (`nav` resolved by
-//! [`onav_rt_loop::params::NavConfig::resolve`], the period from `rate_hz`/`period_s`). The law
+//! [`onav_nav::params::NavConfig::resolve`], the period from `rate_hz`/`period_s`). The law
 //! state carries over from tick to tick exactly as in the loop (hold, failsafe reset of v and
 //! omega, the arrival latch).
 //!
@@ -32,11 +32,12 @@ use nalgebra::Vector2;
 use onav_bus::{monotonic_ns, DriveCommand, DriveMode, MocapFrame, NavState, MAX_BODIES};
 use onav_logger::schema::Sample;
 use onav_logger::writer::Recovery;
-use onav_rt_loop::law::{Human, RobotPose};
-use onav_rt_loop::live::{HeldInput, LoopConfig, LoopLaw};
-use onav_rt_loop::observe::{Observer, NO_HUMANS};
-use onav_rt_loop::params::NavParams;
-use onav_rt_loop::watchdog::{FailsafeCause, Health};
+use onav_nav::law::{Human, RobotPose};
+use onav_nav::observe::{Observer, NO_HUMANS};
+use onav_nav::params::NavParams;
+use onav_nav::tick::{HeldInput, LoopLaw};
+use onav_nav::watchdog::{FailsafeCause, Health};
+use onav_rt_loop::live::LoopConfig;
 
 use crate::head::{HeadError, TrialHead};
 use crate::read::{OpenError, PayloadStream, Select};

@@ -4,7 +4,7 @@
 //! - **MCAP** ([`McapFrames`]): the logged frames in file order, timed by their logged publish
 //!   stamp, streamed ([`PayloadStream`]), so an unfinished file plays its closed chunks.
 //! - **ETH/UCY** ([`EthFrames`], `*.txt`): every track of the file through the sim's reader
-//!   ([`onav_sim::movers::load_eth`], interpolated, heading from motion), sampled at a rate;
+//!   ([`onav_world::movers::load_eth`], interpolated, heading from motion), sampled at a rate;
 //!   each frame holds the people present at that instant (at most `MAX_BODIES`, ids = the
 //!   file's pedestrian ids, names `p<id>`), from the file's first annotation to its last.
 //! - **Scenario** ([`ScenarioFrames`], `*.toml`): the scenario's humans, scripted and recorded,
@@ -20,10 +20,10 @@ use std::path::{Path, PathBuf};
 use onav_bus::{Body, MocapFrame};
 use onav_logger::schema::Sample;
 use onav_logger::writer::Recovery;
-use onav_rt_loop::observe::quat_of_yaw;
-use onav_sim::movers::{load_eth, Track, TrackError};
-use onav_sim::scenario::{Scenario, ScenarioError};
-use onav_sim::vicon::{s_to_ns, VirtualVicon, World, WorldError};
+use onav_nav::observe::quat_of_yaw;
+use onav_world::movers::{load_eth, Track, TrackError};
+use onav_world::scenario::{Scenario, ScenarioError};
+use onav_world::vicon::{s_to_ns, VirtualVicon, World, WorldError};
 
 use crate::read::{OpenError, PayloadStream, Select};
 

@@ -6,11 +6,11 @@
 use nalgebra::Vector2;
 use onav_bus::{Body, DriveMode, MocapFrame, NavState};
 use onav_logger::writer::{TrialMeta, TrialWriter, WriterOptions};
+use onav_nav::observe::{quat_of_yaw, Observer, NO_HUMANS};
+use onav_nav::params::NavParams;
+use onav_nav::tick::{HeldInput, LoopLaw};
+use onav_nav::watchdog::Health;
 use onav_replay::resim::{resim, ResimError, Verdict};
-use onav_rt_loop::live::{HeldInput, LoopLaw};
-use onav_rt_loop::observe::{quat_of_yaw, Observer, NO_HUMANS};
-use onav_rt_loop::params::NavParams;
-use onav_rt_loop::watchdog::Health;
 use std::path::{Path, PathBuf};
 
 const CONFIG: &str =

@@ -37,11 +37,12 @@ use onav_bus::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::law::{step, Human, LawState, Observation, RobotPose};
-use crate::observe::{ObserveError, Observer, NO_HUMANS};
-use crate::params::{NavConfig, NavParams, ParamError};
-use crate::sched::{PeriodicTimer, RtSettings, RtSettingsError, TimerError};
-use crate::watchdog::{FrameCheck, Health, Transition, Watchdog, WatchdogConfig};
+use onav_nav::law::{Human, RobotPose};
+use onav_nav::observe::{ObserveError, Observer, NO_HUMANS};
+use onav_nav::params::{NavConfig, NavParams, ParamError};
+use onav_nav::tick::{HeldInput, LoopLaw};
+use onav_nav::watchdog::{FrameCheck, Health, Transition, Watchdog, WatchdogConfig};
+use onav_rt::sched::{PeriodicTimer, RtSettings, RtSettingsError, TimerError};
 
 /// Fastest loop rate, Hz.
 pub const MAX_RATE_HZ: f64 = 1000.0;
@@ -254,124 +255,6 @@ pub struct TickOutcome {
     pub omega: f64,
     /// The watchdog's change at this tick.
     pub transition: Transition,
-}
-
-/// The newest valid observation as the law sees it: what [`LoopLaw::step`] is fed each tick.
-#[derive(Debug, Clone, Copy)]
-pub struct HeldInput<'a> {
-    /// The robot's pose.
-    pub robot: RobotPose,
-    /// The humans of the same frame.
-    pub humans: &'a [Human],
-    /// `frame_number` of the frame.
-    pub frame_number: u64,
-    /// `seq` of the frame.
-    pub seq: u64,
-}
-
-/// What one [`LoopLaw::step`] produced: the tick's command and state (stamps and seq unset).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LawTick {
-    /// The command to publish.
-    pub command: DriveCommand,
-    /// The navigation state to publish.
-    pub nav: NavState,
-    /// The goal was reached at this tick (the GoalReached event is due).
-    pub arrived_now: bool,
-}
-
-/// The pure part of [`LiveLoop::tick`]: the law's state between ticks and the arrival latch, and
-/// what a tick does with them given the watchdog's verdict and the held observation. No clock,
-/// no IO, no allocation; the loop and `onav-replay resim` both call [`LoopLaw::step`], so a
-/// re-simulation runs exactly the code that ran in the lab.
-///
-/// - arrived (latched): mode arrived, command zero, the law is not stepped;
-/// - health ok with an observation: the law steps (its state starts at the first such tick,
-///   from the robot's position then); mode run, or arrived when the goal is reached;
-/// - failsafe: command zero, and the law's `v` and `omega` reset to 0, so it restarts from rest;
-/// - otherwise (no valid frame yet): hold, command zero.
-///
-/// The command and the state carry the held frame's `frame_number`, `seq` and robot pose
-/// whenever there is one.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LoopLaw {
-    /// The law's state (None until the first tick that stepped it).
-    pub law: Option<LawState>,
-    /// The goal was reached (latched).
-    pub arrived: bool,
-}
-
-impl LoopLaw {
-    /// One tick (see the type's docs).
-    pub fn step(
-        &mut self,
-        tick: u64,
-        health: Health,
-        held: Option<HeldInput<'_>>,
-        goal: Vector2<f64>,
-        params: &NavParams,
-        dt: f64,
-    ) -> LawTick {
-        let mut nav = NavState {
-            tick,
-            ..NavState::default()
-        };
-        let mut command = DriveCommand::zero(DriveMode::Hold);
-        command.tick = tick;
-        let mut arrived_now = false;
-        match (self.arrived, health, held) {
-            (true, _, _) => command.mode = DriveMode::Arrived as u32,
-            (false, Health::Ok, Some(held)) => {
-                let state = *self
-                    .law
-                    .get_or_insert_with(|| LawState::new(held.robot.position));
-                let obs = Observation {
-                    robot: held.robot,
-                    goal,
-                    humans: held.humans,
-                };
-                let out = step(&state, &obs, params, dt);
-                self.law = Some(out.state);
-                command.v = out.command.v;
-                command.omega = out.command.omega;
-                command.mode = out.command.mode as u32;
-                nav.z = out.nav.z;
-                nav.u = out.nav.u;
-                nav.focal_id = out.nav.focal_id;
-                nav.eta_h = out.nav.eta_h;
-                nav.chi = out.nav.chi;
-                nav.kappa = out.nav.kappa;
-                nav.phi = out.nav.phi;
-                nav.candidates = out.nav.candidates;
-                if out.command.mode == DriveMode::Arrived {
-                    self.arrived = true;
-                    arrived_now = true;
-                }
-            }
-            (false, Health::Failsafe(_), _) => {
-                command.mode = DriveMode::Failsafe as u32;
-                // Restart from rest once the failsafe ends (the acceleration limit applies).
-                if let Some(law) = self.law.as_mut() {
-                    law.v = 0.0;
-                    law.omega = 0.0;
-                }
-            }
-            _ => {}
-        }
-        if let Some(held) = held {
-            command.input_frame_number = held.frame_number;
-            command.input_seq = held.seq;
-            nav.robot_x = held.robot.position.x;
-            nav.robot_y = held.robot.position.y;
-            nav.robot_theta = held.robot.theta;
-        }
-        nav.mode = command.mode;
-        LawTick {
-            command,
-            nav,
-            arrived_now,
-        }
-    }
 }
 
 /// The live loop: its ports, the law's state, the watchdog.
@@ -671,54 +554,6 @@ mod tests {
             let err = LoopConfig::from_toml_str(&text).unwrap_err().to_string();
             assert!(err.contains(field), "{field}: {err}");
         }
-    }
-
-    #[test]
-    fn the_pure_tick_holds_resets_on_failsafe_and_latches_arrival() {
-        use crate::watchdog::FailsafeCause;
-        let params = NavParams::deadlock();
-        let goal = Vector2::new(0.0, 1.0);
-        let robot = RobotPose {
-            position: Vector2::new(0.0, 0.0),
-            theta: core::f64::consts::FRAC_PI_2,
-        };
-        let held = |robot| HeldInput {
-            robot,
-            humans: &[],
-            frame_number: 7,
-            seq: 3,
-        };
-        let mut core = LoopLaw::default();
-        let out = core.step(0, Health::WaitingForFirstFrame, None, goal, &params, 0.01);
-        assert_eq!(out.command.mode, DriveMode::Hold as u32);
-        assert_eq!(out.command.input_seq, u64::MAX);
-        let out = core.step(1, Health::Ok, Some(held(robot)), goal, &params, 0.01);
-        assert_eq!(out.command.mode, DriveMode::Run as u32);
-        assert!(out.command.v > 0.0);
-        assert_eq!((out.command.input_seq, out.nav.tick), (3, 1));
-        let out = core.step(
-            2,
-            Health::Failsafe(FailsafeCause::Stale),
-            Some(held(robot)),
-            goal,
-            &params,
-            0.01,
-        );
-        assert_eq!(
-            (out.command.mode, out.command.v),
-            (DriveMode::Failsafe as u32, 0.0)
-        );
-        assert_eq!(core.law.map(|l| (l.v, l.omega)), Some((0.0, 0.0)));
-        let at_goal = RobotPose {
-            position: goal,
-            ..robot
-        };
-        let out = core.step(3, Health::Ok, Some(held(at_goal)), goal, &params, 0.01);
-        assert!(out.arrived_now && core.arrived);
-        let out = core.step(4, Health::Ok, Some(held(robot)), goal, &params, 0.01);
-        assert!(!out.arrived_now);
-        assert_eq!(out.command.mode, DriveMode::Arrived as u32);
-        assert_eq!(out.nav.mode, DriveMode::Arrived as u32);
     }
 
     /// The `[loop]` table of a shipped stack config.

@@ -7,10 +7,10 @@
 //! the noise seed S + i. A human bearing to their own left drifts to the robot's right (+x), so the paper's
 //! conflict cases are LR and RL.
 
-use crate::metrics::{Metrics, Side};
-use crate::scenario::{Behaviour, HumanConfig, MocapConfig, RobotConfig, Scenario};
 use crate::trial::{run_trial, TrialError, TrialResult};
-use onav_rt_loop::params::{NavConfig, NavParams};
+use onav_nav::params::{NavConfig, NavParams};
+use onav_world::metrics::{Metrics, Side};
+use onav_world::scenario::{Behaviour, HumanConfig, MocapConfig, RobotConfig, Scenario};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;

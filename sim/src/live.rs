@@ -15,10 +15,10 @@
 //! Time runs on absolute deadlines (`clock_nanosleep(TIMER_ABSTIME)`) one mocap period apart; the world is
 //! advanced to each frame's time before it is filmed, with the command held since the previous frame.
 
-use crate::scenario::{Scenario, ScenarioError};
-use crate::vicon::{VirtualVicon, World, WorldError};
 use onav_bus::ipc::{Bus, BusError};
 use onav_bus::{monotonic_ns, DriveCommand, DriveMode};
+use onav_world::scenario::{Scenario, ScenarioError};
+use onav_world::vicon::{VirtualVicon, World, WorldError};
 use serde::Deserialize;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -139,12 +139,12 @@ impl LiveConfig {
                 self.command_timeout_s
             ));
         }
-        let min = onav_ingest::vicon::encoded_len(1);
-        if self.buffer_size < min || self.buffer_size > onav_ingest::vicon::MAX_BUFFER_SIZE {
+        let min = onav_wire::vicon::encoded_len(1);
+        if self.buffer_size < min || self.buffer_size > onav_wire::vicon::MAX_BUFFER_SIZE {
             return Err(format!(
                 "sim.buffer_size: {} is not in [{min}, {}]",
                 self.buffer_size,
-                onav_ingest::vicon::MAX_BUFFER_SIZE
+                onav_wire::vicon::MAX_BUFFER_SIZE
             ));
         }
         Ok(())
@@ -166,23 +166,6 @@ pub struct LiveStats {
     pub send_errors: u64,
 }
 
-fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: `ts` is a valid timespec; a null remainder is allowed with TIMER_ABSTIME. EINTR just wakes early,
-    // which the caller tolerates (it re-reads the clock).
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            core::ptr::null_mut(),
-        );
-    }
-}
-
 /// Runs the lab until `stop` is set: builds the world, opens the bus (and socket), calls `on_ready`, then
 /// films and drives at the mocap rate.
 pub fn run(
@@ -194,7 +177,7 @@ pub fn run(
     let scenario = Scenario::load(&cfg.scenario)?;
     let mut world = World::from_scenario(&scenario)?;
     let mut vicon = VirtualVicon::new(&scenario.mocap, &world);
-    let needed = onav_ingest::vicon::encoded_len(1 + world.humans.len());
+    let needed = onav_wire::vicon::encoded_len(1 + world.humans.len());
     if cfg.emit == Emit::ViconUdp && needed > cfg.buffer_size {
         return Err(LiveError::Config {
             path: cfg.scenario.clone(),
@@ -240,7 +223,7 @@ pub fn run(
         let due = t0 + vicon.next_frame_ns();
         let now = monotonic_ns();
         if now < due {
-            sleep_until(due);
+            onav_rt::sched::sleep_until_ns(due);
             continue;
         }
         if now > due + period_ns {
@@ -272,7 +255,7 @@ pub fn run(
         let sent = match (&mut publisher, &socket) {
             (Some(p), _) => p.publish(&mut frame).is_ok(),
             (None, Some(s)) => {
-                match onav_ingest::vicon::encode_frame(
+                match onav_wire::vicon::encode_frame(
                     frame.frame_number as u32,
                     &frame,
                     cfg.buffer_size,

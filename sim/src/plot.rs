@@ -7,7 +7,7 @@
 
 use crate::grid::{grid_stats, path_length_increase, GridRun, Lean, BETAS_DEG};
 use crate::trial::TrialResult;
-use onav_rt_loop::bifurcation::{critical_attention, equilibria};
+use onav_nav::bifurcation::{critical_attention, equilibria};
 use plotters::prelude::*;
 use plotters::style::full_palette::{DEEPORANGE, GREEN_700, GREY, INDIGO, ORANGE, PURPLE};
 use std::path::Path;
@@ -282,7 +282,10 @@ pub fn trial_plot(result: &TrialResult, path: &Path) -> Result<(), PlotError> {
             .pe()?;
     }
     // The decision: the first tick with abs(z) > 0.1.
-    if let Some(r) = rows.iter().find(|r| r.z.abs() > crate::metrics::DECISION_Z) {
+    if let Some(r) = rows
+        .iter()
+        .find(|r| r.z.abs() > onav_world::metrics::DECISION_Z)
+    {
         zc.draw_series(DashedLineSeries::new(
             [(r.t, -z_max), (r.t, z_max)],
             5,

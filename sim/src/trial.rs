@@ -8,14 +8,14 @@
 //! robot arrives when `stop_at_goal` is set. Nothing reads a clock: the same scenario and seed give the same
 //! bits, and [`TrialResult::trajectory_csv`] formats every number exactly (shortest round-trip form).
 
-use crate::metrics::{HumanPass, Metrics, MetricsRecorder, TickSample};
-use crate::scenario::{Scenario, ScenarioError};
-use crate::vicon::{ns_to_s, s_to_ns, VirtualVicon, World, WorldError};
 use nalgebra::Vector2;
 use onav_bus::{DriveMode, NO_FOCAL};
-use onav_rt_loop::law::{step, LawState, Observation};
-use onav_rt_loop::observe::{Observer, NO_HUMANS};
-use onav_rt_loop::params::NavParams;
+use onav_nav::law::{step, LawState, Observation};
+use onav_nav::observe::{Observer, NO_HUMANS};
+use onav_nav::params::NavParams;
+use onav_world::metrics::{HumanPass, Metrics, MetricsRecorder, TickSample};
+use onav_world::scenario::{Scenario, ScenarioError};
+use onav_world::vicon::{ns_to_s, s_to_ns, VirtualVicon, World, WorldError};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -1,9 +1,8 @@
-//! Bad scenario files are refused with a message naming the field or the line, by the library and the binary.
+//! Bad scenario files are refused with a message naming the field or the line (the binary: tests/sim_cli.rs).
 
-use onav_sim::scenario::Scenario;
 use onav_sim::trial::run_trial;
+use onav_world::scenario::Scenario;
 use std::path::Path;
-use std::process::Command;
 
 const GOOD: &str = r#"name = "t"
 period_s = 0.01
@@ -99,23 +98,4 @@ fn a_malformed_eth_line_is_refused_naming_file_and_line() {
         err.contains("people.txt:2:") && err.contains("one"),
         "{err}"
     );
-}
-
-#[test]
-fn the_binary_refuses_a_bad_scenario_with_the_field_and_a_failure_code() {
-    let dir = tempfile::tempdir().expect("tmp");
-    let path = write(
-        dir.path(),
-        "bad.toml",
-        &GOOD.replacen("beta_deg = 45", "beta_deg = 0", 1),
-    );
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-sim"))
-        .args(["trial", path.to_str().expect("utf-8"), "--out"])
-        .arg(dir.path().join("out"))
-        .output()
-        .expect("runs");
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("nav.beta_deg"), "{stderr}");
-    assert!(!dir.path().join("out").exists(), "nothing written");
 }

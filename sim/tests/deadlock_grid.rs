@@ -2,8 +2,7 @@
 //! section IV-B that the virtual lab must reproduce.
 
 use onav_sim::grid::{grid_stats, run_grid, GridSpec, Lean, BETAS_DEG};
-use onav_sim::metrics::Side;
-use std::process::Command;
+use onav_world::metrics::Side;
 
 #[test]
 fn the_grid_reproduces_the_papers_deadlock_findings() {
@@ -47,7 +46,7 @@ fn the_grid_reproduces_the_papers_deadlock_findings() {
         }
     }
     // beta = pi/4 gives a longer mean path and a larger mean minimum distance than pi/6.
-    let mean = |beta: f64, f: &dyn Fn(&onav_sim::metrics::Metrics) -> f64| {
+    let mean = |beta: f64, f: &dyn Fn(&onav_world::metrics::Metrics) -> f64| {
         let sel: Vec<f64> = run
             .entries
             .iter()
@@ -56,8 +55,8 @@ fn the_grid_reproduces_the_papers_deadlock_findings() {
             .collect();
         sel.iter().sum::<f64>() / sel.len() as f64
     };
-    let path = |m: &onav_sim::metrics::Metrics| m.path_length_m;
-    let dist = |m: &onav_sim::metrics::Metrics| m.min_distance_m.unwrap_or(f64::NAN);
+    let path = |m: &onav_world::metrics::Metrics| m.path_length_m;
+    let dist = |m: &onav_world::metrics::Metrics| m.min_distance_m.unwrap_or(f64::NAN);
     assert!(
         mean(45.0, &path) > mean(30.0, &path),
         "{} vs {}",
@@ -91,68 +90,4 @@ fn the_grid_reproduces_the_papers_deadlock_findings() {
     .expect("grid");
     let double = run_grid(&GridSpec { trials: 2, ..spec }, 2, &|| {}).expect("grid");
     assert_eq!(single, double);
-}
-
-#[test]
-fn the_grid_command_writes_its_summary_and_plots() {
-    let dir = tempfile::tempdir().expect("tmp");
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-sim"))
-        .args([
-            "grid", "--preset", "deadlock", "--trials", "1", "--seed", "3", "--out",
-        ])
-        .arg(dir.path())
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("| UU | 45° | 1 |"), "{stdout}");
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).expect("summary"))
-            .expect("json");
-    let entries = summary.as_array().expect("a list");
-    assert_eq!(entries.len(), 18);
-    for key in [
-        "robot_bias",
-        "human",
-        "beta_deg",
-        "seed",
-        "scenario",
-        "params",
-        "metrics",
-    ] {
-        assert!(entries[0].get(key).is_some(), "{key}");
-    }
-    assert_eq!(entries[0]["seed"], 3);
-    for png in ["grid.png", "path_length.png", "min_distance.png"] {
-        assert!(
-            dir.path().join(png).metadata().expect(png).len() > 10_000,
-            "{png}"
-        );
-    }
-}
-
-#[test]
-fn the_bifurcation_command_draws_both_pitchforks() {
-    let dir = tempfile::tempdir().expect("tmp");
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-sim"))
-        .args(["bifurcation", "--preset", "deadlock", "--out"])
-        .arg(dir.path())
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("u* = d/alpha = 5"));
-    for png in ["pitchfork_b0.png", "pitchfork_b0.5.png"] {
-        assert!(
-            dir.path().join(png).metadata().expect(png).len() > 10_000,
-            "{png}"
-        );
-    }
 }

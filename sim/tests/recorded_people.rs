@@ -1,17 +1,15 @@
-//! Recorded ETH people as movers: 20 of them through a whole trial, and the shipped demo that needs no
-//! shared data.
+//! Recorded ETH people as movers: 20 of them through a whole trial, and the shipped demo excerpt.
 
-use onav_sim::scenario::Scenario;
 use onav_sim::trial::run_trial;
+use onav_world::scenario::Scenario;
 use std::path::Path;
 
-/// The ETH file in the project's shared data (`shared/` beside the workspace, as in CI).
+/// The ETH file shipped in the repository (data/eth-ucy/).
 fn eth() -> String {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let path = root.join("shared/data/eth-ucy/biwi_eth.txt");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/eth-ucy/biwi_eth.txt");
     assert!(
         path.exists(),
-        "the shared ETH/UCY data is missing at {}",
+        "the ETH/UCY data is missing at {}",
         path.display()
     );
     path.to_string_lossy().into_owned()

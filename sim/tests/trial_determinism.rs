@@ -1,8 +1,8 @@
 //! The same scenario and seed give byte-identical trial files; exact symmetry keeps z = 0 and noise breaks it.
 
 use onav_sim::grid::{grid_scenario, Lean};
-use onav_sim::scenario::Scenario;
 use onav_sim::trial::run_trial;
+use onav_world::scenario::Scenario;
 use std::path::Path;
 
 fn head_on() -> Scenario {
@@ -103,7 +103,7 @@ fn vicon_noise_breaks_the_symmetry() {
     assert!(result.rows.iter().any(|r| r.z.abs() > 0.1));
     assert!(!result.metrics.deadlock);
     assert!(!result.metrics.collided);
-    assert_ne!(result.metrics.side, onav_sim::metrics::Side::None);
+    assert_ne!(result.metrics.side, onav_world::metrics::Side::None);
 }
 
 #[test]

@@ -50,10 +50,10 @@ pub fn python() -> PathBuf {
 }
 
 /// Decodes every channel of an MCAP with Python `mcap` + `mcap-ros2-support` (no code of ours) and
-/// returns the JSON report of logger/tests/read_mcap.py.
+/// returns the JSON report of tests/py/read_mcap.py.
 pub fn read_mcap_with_python(path: &Path, args: &[&str]) -> serde_json::Value {
     let out = Command::new(python())
-        .arg(root().join("logger/tests/read_mcap.py"))
+        .arg(root().join("tests/py/read_mcap.py"))
         .arg(path)
         .args(args)
         .output()

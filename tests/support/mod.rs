@@ -1,6 +1,6 @@
 //! Shared helpers of the fault drills (tests/faults_*.rs, tests/bad_config.rs, tests/load.rs): the
 //! stack's processes started one by one under a test's own iceoryx2 prefix, a fake Vicon that
-//! sends real UDP datagrams built with `onav_ingest::vicon::encode_frame`, and a bus probe that
+//! sends real UDP datagrams built with `onav_wire::vicon::encode_frame`, and a bus probe that
 //! records what the loop publishes.
 #![allow(dead_code)]
 
@@ -26,17 +26,19 @@ pub fn monotonic_now() -> u64 {
 /// Longest bounded wait of the drills (READY, an expected command or event).
 pub const WAIT: Duration = Duration::from_secs(15);
 
-/// A binary of the stack, next to the launcher cargo built for this test (`cargo test
-/// --workspace` builds them all; alone: `cargo build --workspace --bins` first).
+/// A binary of the stack, as cargo built it for this test run from the current source (cargo
+/// rebuilds every binary of this package before it runs its tests, so none can be stale).
 pub fn bin(name: &str) -> PathBuf {
-    let launcher = PathBuf::from(env!("CARGO_BIN_EXE_onav"));
-    let path = launcher.parent().expect("bin dir").join(name);
-    assert!(
-        path.exists(),
-        "{} is missing: build the stack first (cargo build --workspace --bins)",
-        path.display()
-    );
-    path
+    PathBuf::from(match name {
+        "onav" => env!("CARGO_BIN_EXE_onav"),
+        "onav-loop" => env!("CARGO_BIN_EXE_onav-loop"),
+        "onav-ingest" => env!("CARGO_BIN_EXE_onav-ingest"),
+        "onav-logger" => env!("CARGO_BIN_EXE_onav-logger"),
+        "onav-drive" => env!("CARGO_BIN_EXE_onav-drive"),
+        "onav-sim" => env!("CARGO_BIN_EXE_onav-sim"),
+        "onav-replay" => env!("CARGO_BIN_EXE_onav-replay"),
+        other => panic!("{other} is not a binary of the onav package"),
+    })
 }
 
 /// A test's iceoryx2 prefix; dropping it removes what iceoryx2 left under it in /dev/shm and
@@ -376,14 +378,14 @@ impl Vicon {
             socket: UdpSocket::bind("127.0.0.1:0").expect("bind sender"),
             target: SocketAddr::from(([127, 0, 0, 1], port)),
             buffer_size,
-            buf: vec![0; onav_ingest::vicon::MAX_BUFFER_SIZE + 1024],
+            buf: vec![0; onav_wire::vicon::MAX_BUFFER_SIZE + 1024],
         }
     }
 
     /// Sends `frame` as Tracker would (tracked bodies only) with this frame number.
     pub fn send_frame(&mut self, frame_number: u32, frame: &MocapFrame) {
         let n =
-            onav_ingest::vicon::encode_frame(frame_number, frame, self.buffer_size, &mut self.buf)
+            onav_wire::vicon::encode_frame(frame_number, frame, self.buffer_size, &mut self.buf)
                 .expect("encode frame");
         // A dead ingest refuses nothing we need to know about: UDP to a closed port is dropped.
         let _ = self.socket.send_to(&self.buf[..n], self.target);
@@ -419,7 +421,7 @@ impl ViconStream {
                 number = number.wrapping_add(1);
                 n.fetch_add(1, Ordering::Relaxed);
                 next += period;
-                onav_rt_loop::sched::sleep_until_ns(next);
+                onav_rt::sched::sleep_until_ns(next);
             }
         });
         ViconStream {

@@ -7,12 +7,21 @@ use onav_bus::{TrialEvent, TrialEventKind};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// The workspace root (this module is also compiled into the root package's tests).
+pub fn workspace() -> PathBuf {
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
+    match here.join("Cargo.lock").exists() {
+        true => here.to_path_buf(),
+        false => here.join(".."),
+    }
+}
+
 /// The Python with `mcap` and `mcap-ros2-support`: `ONAV_PYTHON`, else the workspace venv.
 pub fn python() -> PathBuf {
     if let Some(p) = std::env::var_os("ONAV_PYTHON") {
         return PathBuf::from(p);
     }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    let venv = workspace().join(".venv/bin/python");
     assert!(
         venv.exists(),
         "no Python reader: set ONAV_PYTHON or run scripts/test.sh to make {}",
@@ -21,9 +30,9 @@ pub fn python() -> PathBuf {
     venv
 }
 
-/// Runs tests/read_mcap.py on `file` with extra flags; returns its JSON report.
+/// Runs the workspace's tests/py/read_mcap.py on `file` with extra flags; returns its JSON report.
 pub fn python_report(file: &Path, flags: &[&str]) -> serde_json::Value {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mcap.py");
+    let script = workspace().join("tests/py/read_mcap.py");
     let out = Command::new(python())
         .arg(&script)
         .arg(file)

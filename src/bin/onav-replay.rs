@@ -1,0 +1,324 @@
+//! `onav-replay`: play, bench, resim and recover onav trial files (see the `onav_replay` docs).
+//!
+//! Exit codes: 0 success (resim: identical), 1 resim diverged, 2 an error (named on stderr).
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use onav_bus::ipc::Bus;
+use onav_bus::monotonic_ns;
+use onav_replay::bench::{
+    remove_prefix_files, run_bench, summary_table, write_outputs, BenchOptions,
+};
+use onav_replay::play::{play, PlayOptions, Progress};
+use onav_replay::read::{channel_counts, recovery_line};
+use onav_replay::resim::{resim, Verdict};
+use onav_replay::source::{open_source, survey, SourceKind};
+use onav_rt::sched::{apply_rt_settings, sleep_until_ns, RtSettings};
+
+#[derive(Parser)]
+#[command(
+    name = "onav-replay",
+    version,
+    about = "Replay, benchmark, re-simulate and recover onav trials"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Publish a trial's MocapFrames (or an ETH/UCY file's people, or a scenario's humans: those
+    /// frames carry humans only, no robot body) on onav/mocap/frames at their recorded timing.
+    Play {
+        /// TRIAL.mcap, PEOPLE.txt (ETH/UCY) or SCENARIO.toml.
+        source: PathBuf,
+        /// Playback speed (0 = as fast as possible).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Skip the first S seconds.
+        #[arg(long, default_value_t = 0.0)]
+        start: f64,
+        /// Play S seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Start over at the end, until Ctrl-C.
+        #[arg(long = "loop")]
+        looped: bool,
+        /// Frame rate for ETH/UCY files, Hz.
+        #[arg(long, default_value_t = 100.0)]
+        rate_hz: f64,
+        /// Seconds between opening the publisher (READY) and the first frame, so subscribers
+        /// connect first (iceoryx2 0.10 can lose what a new publisher sends before that).
+        #[arg(long, default_value_t = 0.2)]
+        lead_in: f64,
+    },
+    /// Benchmark the loop's timing on a trial against the bare timer and cyclictest.
+    Bench {
+        /// The trial whose frames are played.
+        trial: PathBuf,
+        /// Where report.json, *.hgrm, latency.png and timeline.png go.
+        #[arg(long)]
+        out: PathBuf,
+        /// Loop rate, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate_hz: f64,
+        /// SCHED_FIFO priority for the loop, the baseline and cyclictest.
+        #[arg(long)]
+        fifo: Option<i32>,
+        /// CPU to pin all three to.
+        #[arg(long)]
+        cpu: Option<usize>,
+        /// mlockall for all three.
+        #[arg(long)]
+        mlockall: bool,
+        /// Use the loop already running under ONAV_IOX_PREFIX instead of starting one.
+        #[arg(long)]
+        attach: bool,
+        /// The onav-loop executable (default: next to this one).
+        #[arg(long)]
+        loop_exe: Option<PathBuf>,
+        /// Play S seconds of the trial.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Skip the trial's first S seconds.
+        #[arg(long, default_value_t = 0.0)]
+        start: f64,
+        /// Playback speed.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Do not run cyclictest even when installed.
+        #[arg(long)]
+        no_cyclictest: bool,
+        /// Play the trial over and over until --duration (a soak).
+        #[arg(long = "loop")]
+        looped: bool,
+        /// Also run onav-logger, recording into OUT/trial/ (for a soak with the logger on).
+        #[arg(long)]
+        with_logger: bool,
+    },
+    /// Recompute every logged tick from the frame it used and compare with the log, bit for bit.
+    Resim {
+        /// The trial file.
+        trial: PathBuf,
+    },
+    /// Rewrite a crashed trial file (no footer) into a finished one.
+    Recover {
+        /// The broken file.
+        broken: PathBuf,
+        /// The finished copy.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+}
+
+fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stop);
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+        .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+fn bar(len: u64, unit: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    if std::io::stderr().is_terminal() {
+        let style =
+            ProgressStyle::with_template(&format!("{{bar:30}} {{pos}}/{{len}} {unit} {{msg}}"))
+                .unwrap_or_else(|_| ProgressStyle::default_bar());
+        bar.set_style(style);
+    } else {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar
+}
+
+fn show(bar: &ProgressBar, p: &Progress) {
+    if p.frames.is_multiple_of(16) {
+        bar.set_position(p.frames);
+        bar.set_message(format!(
+            "t {:.1} s, {:.0} Hz, late {:.0} us (max {:.0} us){}",
+            p.position_s,
+            p.rate_hz,
+            p.lateness_ns as f64 / 1e3,
+            p.max_lateness_ns as f64 / 1e3,
+            if p.loops > 0 {
+                format!(", pass {}", p.loops + 1)
+            } else {
+                String::new()
+            }
+        ));
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Cmd::Play {
+            source,
+            speed,
+            start,
+            duration,
+            looped,
+            rate_hz,
+            lead_in,
+        } => {
+            let kind = SourceKind::of(&source)?;
+            let options = PlayOptions {
+                speed,
+                start_s: start,
+                duration_s: duration,
+                looped,
+            };
+            options.validate()?;
+            let (frames, _) = survey(&source, rate_hz)?;
+            let stop = stop_flag()?;
+            let bus = Bus::open("onav-replay")?;
+            let mut publisher = bus.mocap_publisher()?;
+            println!(
+                "playing {} ({kind:?}, {frames} frames) on {} under prefix {}",
+                source.display(),
+                publisher.service(),
+                bus.prefix()
+            );
+            if kind != SourceKind::Mcap {
+                println!("these frames carry humans only (no robot body)");
+            }
+            // Timer slack 1 ns (the default 50 us would be the player's own lateness).
+            let _ = apply_rt_settings(&RtSettings::default());
+            println!("READY");
+            if !(lead_in.is_finite() && lead_in >= 0.0) {
+                anyhow::bail!("--lead-in must be zero or positive seconds, got {lead_in}");
+            }
+            sleep_until_ns(monotonic_ns() + (lead_in * 1e9) as u64);
+            let progress = bar(frames, "frames");
+            let stats = play(
+                || open_source(&source, rate_hz).map_err(|e| e.to_string()),
+                &options,
+                &stop,
+                |frame| publisher.publish(frame).map(|_| ()),
+                |p| show(&progress, p),
+            )?;
+            progress.finish_and_clear();
+            let late = onav_replay::stats::Summary::of(&stats.lateness);
+            println!(
+                "played {} frames in {:.3} s ({} pass{}), publish lateness p50 {:.1} us p99 {:.1} us max {:.1} us{}",
+                stats.frames,
+                stats.elapsed_ns as f64 * 1e-9,
+                stats.loops + u64::from(stats.stopped_early),
+                if stats.loops + u64::from(stats.stopped_early) == 1 { "" } else { "es" },
+                late.p50 as f64 / 1e3,
+                late.p99 as f64 / 1e3,
+                late.max as f64 / 1e3,
+                if stats.interrupted { " (interrupted)" } else { "" }
+            );
+            if let Some(r) = &stats.recovery {
+                println!("{}", recovery_line(r));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Bench {
+            trial,
+            out,
+            rate_hz,
+            fifo,
+            cpu,
+            mlockall,
+            attach,
+            loop_exe,
+            duration,
+            start,
+            speed,
+            no_cyclictest,
+            looped,
+            with_logger,
+        } => {
+            let mut options = BenchOptions::new(trial, out);
+            options.rate_hz = rate_hz;
+            options.fifo = fifo;
+            options.cpu = cpu;
+            options.mlockall = mlockall;
+            options.attach = attach;
+            options.loop_exe = loop_exe;
+            options.duration_s = duration;
+            options.start_s = start;
+            options.speed = speed;
+            options.cyclictest = !no_cyclictest;
+            options.looped = looped;
+            options.with_logger = with_logger;
+            let stop = stop_flag()?;
+            let (frames, _) = survey(&options.trial, 100.0)?;
+            let progress = bar(frames, "frames");
+            let run = run_bench(&options, &stop, |p| show(&progress, p))?;
+            if let Some(prefix) = &run.own_prefix {
+                remove_prefix_files(prefix);
+            }
+            progress.finish_and_clear();
+            write_outputs(&run, &options.out)?;
+            println!("{}", run.recovery_line);
+            print!("{}", summary_table(&run.report));
+            println!(
+                "wrote {}/report.json, *.hgrm, latency.png, timeline.png",
+                options.out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Resim { trial } => {
+            let report = resim(&trial)?;
+            println!("{}", recovery_line(&report.recovery));
+            if report.cut_off > 0 {
+                println!(
+                    "{} ticks at the end cut off by the file's end (not compared)",
+                    report.cut_off
+                );
+            }
+            println!(
+                "speed: {:.3} s of trial in {:.3} ms: {:.0}x real time (ticks alone: {:.3} ms, {:.0}x; the rest is reading the file)",
+                report.trial_ns as f64 * 1e-9,
+                report.wall_ns as f64 * 1e-6,
+                report.speed_factor(),
+                report.compute_ns as f64 * 1e-6,
+                report.compute_factor()
+            );
+            match report.verdict {
+                Verdict::Identical => {
+                    println!("identical: {} ticks", report.ticks);
+                    Ok(ExitCode::SUCCESS)
+                }
+                Verdict::Diverged(d) => {
+                    println!("{d} (after {} identical ticks)", report.ticks);
+                    Ok(ExitCode::FAILURE)
+                }
+            }
+        }
+        Cmd::Recover { broken, output } => {
+            let (summary, recovery) = onav_replay::recover::recover(&broken, &output)?;
+            println!("{}", recovery_line(&recovery));
+            for (topic, n) in channel_counts(&summary.counts.map(|c| c.written)) {
+                println!("saved {topic} {n}");
+            }
+            println!(
+                "RECOVERED {} messages={}",
+                summary.path.display(),
+                recovery.messages()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("onav-replay: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

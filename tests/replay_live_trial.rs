@@ -1,0 +1,211 @@
+//! A live trial recorded by the real stack (`onav run` on the sim lab: logger, loop, ingest, sim
+//! over real iceoryx2 services and Vicon UDP on 127.0.0.1), then replay's commands on it:
+//! `resim` reproduces every tick bit for bit; a copy with one pose moved by 1 mm diverges at the
+//! tick that used it; a truncated copy re-simulates what its closed chunks hold and says so;
+//! `bench` at 1 kHz with the logger on writes its full report, and its own log re-simulates.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+mod replay_support;
+
+use common::*;
+use onav_bus::DriveMode;
+use onav_logger::schema::Sample;
+use onav_replay::read::{PayloadStream, Select};
+use onav_replay::recover::rewrite_trial;
+use replay_support::*;
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+/// One recorded trial for every test of this file (recording takes about 12 s).
+fn trial() -> &'static PathBuf {
+    static TRIAL: OnceLock<PathBuf> = OnceLock::new();
+    TRIAL.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap().keep();
+        record_live_trial(&dir, "livetrial")
+    })
+}
+
+#[test]
+fn resim_of_a_recorded_live_trial_is_identical_bit_for_bit() {
+    let out = replay(&["resim", trial().to_str().unwrap()], &[]);
+    let text = stdout(&out);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("identical: "))
+        .unwrap_or_else(|| panic!("no verdict: {text}"));
+    let ticks: u64 = line["identical: ".len()..]
+        .trim_end_matches(" ticks")
+        .parse()
+        .unwrap();
+    // The head-on trial runs for several seconds at 100 Hz.
+    assert!(ticks > 300, "{line}");
+    assert!(text.contains("(file complete)"), "{text}");
+}
+
+#[test]
+fn one_pose_moved_by_a_millimetre_is_named_at_the_tick_that_used_it() {
+    // The frame used by a tick in the middle of the run, while the law drives.
+    let cmds: Vec<_> = PayloadStream::open(trial(), Select::RESIM)
+        .unwrap()
+        .filter_map(|s| match s {
+            Sample::Cmd(c) if c.mode == DriveMode::Run as u32 => Some(c),
+            _ => None,
+        })
+        .collect();
+    let target = cmds[cmds.len() / 2];
+    let seq = target.input_seq;
+    let first_use = cmds.iter().find(|c| c.input_seq == seq).unwrap().tick;
+    let dir = tempfile::tempdir().unwrap();
+    let altered = dir.path().join("altered.mcap");
+    let mut changed = 0;
+    rewrite_trial(trial(), &altered, |s| {
+        if let Sample::Mocap(f) = s {
+            if f.seq == seq {
+                let robot = f.bodies.iter_mut().find(|b| b.name() == "jackal").unwrap();
+                robot.pos[0] += 0.001;
+                changed += 1;
+            }
+        }
+    })
+    .unwrap();
+    assert_eq!(changed, 1);
+
+    let out = replay(&["resim", altered.to_str().unwrap()], &[]);
+    let text = stdout(&out);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    let verdict = text
+        .lines()
+        .find(|l| l.starts_with("diverged at tick "))
+        .unwrap();
+    assert!(
+        verdict.starts_with(&format!("diverged at tick {first_use}: ")),
+        "expected tick {first_use} (frame seq {seq}): {verdict}"
+    );
+    assert!(
+        verdict.contains("logged") && verdict.contains("resim gives"),
+        "{verdict}"
+    );
+    assert!(
+        verdict.contains(&format!("input frame seq {seq}")),
+        "{verdict}"
+    );
+}
+
+#[test]
+fn a_truncated_trial_resimulates_its_closed_chunks_and_says_so() {
+    let bytes = std::fs::read(trial()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let out = replay(&["resim", cut.to_str().unwrap()], &[]);
+    let text = stdout(&out);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("unfinished or damaged file"), "{text}");
+    assert!(text.contains("identical: "), "{text}");
+
+    let out = replay(
+        &["play", cut.to_str().unwrap(), "--speed", "0"],
+        &[("ONAV_IOX_PREFIX", &unique_prefix("cutplay"))],
+    );
+    let text = stdout(&out);
+    clean_prefix(&unique_prefix("cutplay"));
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("played ") && text.contains("unfinished or damaged file"),
+        "{text}"
+    );
+}
+
+#[test]
+fn bench_at_1_khz_writes_the_full_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("bench");
+    let out = replay(
+        &[
+            "bench",
+            trial().to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--rate-hz",
+            "1000",
+            "--duration",
+            "1.5",
+            "--with-logger",
+        ],
+        &[],
+    );
+    let text = stdout(&out);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("| wake-up lateness |"), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("report.json")).unwrap()).unwrap();
+    for measure in [
+        "hop",
+        "input_to_command",
+        "lateness",
+        "period_error",
+        "compute",
+        "baseline",
+    ] {
+        for key in ["count", "min", "p50", "p90", "p99", "p999", "max"] {
+            assert!(report[measure][key].is_u64(), "{measure}.{key}: {report}");
+        }
+        assert!(report[measure]["count"].as_u64().unwrap() > 0, "{measure}");
+        let hgrm = std::fs::read_to_string(out_dir.join(format!("{measure}.hgrm"))).unwrap();
+        assert!(
+            hgrm.contains("Percentile") && hgrm.contains("#[Max"),
+            "{measure}.hgrm"
+        );
+    }
+    for key in [
+        "cyclictest",
+        "jitter_ratio_p99",
+        "jitter_ratio_p999",
+        "overruns",
+        "drops",
+        "settings",
+        "baseline_settings",
+    ] {
+        assert!(report.get(key).is_some(), "{key} missing: {report}");
+    }
+    assert_eq!(report["rate_hz"], 1000.0);
+    for key in ["fifo", "mlock", "affinity", "slack"] {
+        assert!(
+            report["settings"][key].is_string(),
+            "settings.{key}: {report}"
+        );
+    }
+    // cyclictest is null only when it is not installed.
+    if onav_replay::cyclictest::find().is_some() {
+        assert!(report["cyclictest"]["p99"].is_u64(), "{report}");
+    }
+    for png in ["latency.png", "timeline.png"] {
+        let bytes = std::fs::read(out_dir.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+    // The logger recorded the 1 kHz run with its config: it re-simulates bit for bit too.
+    assert_eq!(report["with_logger"], true);
+    let logged = mcaps_in(&out_dir.join("trial"));
+    assert_eq!(logged.len(), 1, "{logged:?}");
+    let out = replay(&["resim", logged[0].to_str().unwrap()], &[]);
+    assert!(out.status.success(), "{}", stdout(&out));
+    assert!(stdout(&out).contains("identical: "), "{}", stdout(&out));
+}

@@ -1,0 +1,243 @@
+//! `onav-replay recover` on the file of a real `onav-logger` killed with SIGKILL mid-trial: every
+//! message of the closed chunks comes back, and the copy opens in Python mcap's seeking reader
+//! (which refuses the crashed original). Also: play of ETH/UCY-style and scenario humans.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+mod replay_support;
+
+use common::*;
+use onav_bus::ipc::Bus;
+use onav_bus::TrialEventKind;
+use onav_bus::{Body, DriveCommand, MocapFrame, NavState, Origin, TickTiming, TrialEvent};
+use onav_logger::schema::Channel;
+use onav_replay::read::{PayloadStream, Select};
+use replay_support::*;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const WAIT: Duration = Duration::from_secs(30);
+
+#[test]
+fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
+    let prefix = unique_prefix("kill9");
+    let dir = tempfile::tempdir().unwrap();
+    let mut logger = Command::new(env!("CARGO_BIN_EXE_onav-logger"))
+        .env("ONAV_IOX_PREFIX", &prefix)
+        .args([
+            "--out",
+            dir.path().to_str().unwrap(),
+            "--name",
+            "killed",
+            "--flush-ms",
+            "20",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let logger_out = logger.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(logger_out).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    loop {
+        let line = rx.recv_timeout(WAIT).expect("no READY from onav-logger");
+        if line.trim() == "READY" {
+            break;
+        }
+    }
+    let file = mcaps_in(dir.path())
+        .pop()
+        .expect("the trial file exists at READY");
+
+    let bus = Bus::open_with_prefix("replay-kill-test", &prefix).unwrap();
+    let mut events = bus.events_publisher().unwrap();
+    let mut mocap = bus.mocap_publisher().unwrap();
+    let mut cmds = bus.cmd_publisher().unwrap();
+    let mut states = bus.state_publisher().unwrap();
+    let mut timings = bus.timing_publisher().unwrap();
+    events
+        .publish(&mut TrialEvent::new(
+            TrialEventKind::Start,
+            Origin::Replay,
+            0,
+            "to be killed",
+        ))
+        .unwrap();
+    const N: u64 = 300;
+    let start = Instant::now();
+    for k in 0..N {
+        let mut f = MocapFrame::EMPTY;
+        f.frame_number = k;
+        f.push(Body::tracked(
+            0,
+            "jackal",
+            [k as f64 * 0.01, 0.0, 0.0],
+            [1.0, 0.0, 0.0, 0.0],
+        ));
+        mocap.publish(&mut f).unwrap();
+        cmds.publish(&mut DriveCommand {
+            tick: k,
+            ..DriveCommand::default()
+        })
+        .unwrap();
+        states
+            .publish(&mut NavState {
+                tick: k,
+                ..NavState::default()
+            })
+            .unwrap();
+        timings
+            .publish(&mut TickTiming {
+                tick: k,
+                publish_ns: onav_bus::monotonic_ns(),
+                ..TickTiming::default()
+            })
+            .unwrap();
+        // A publisher's pace (about 1 kHz), not a synchronisation.
+        let next = start + Duration::from_millis(k + 1);
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+    // Bounded wait until the timed flush has closed a chunk holding every state.
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let mut stream = PayloadStream::open(&file, Select::ALL).unwrap();
+        stream.by_ref().for_each(drop);
+        if stream.recovery().counts[Channel::ControlState.index()] == N {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the logger never flushed all {N} states"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // SAFETY: kill(2) on our own child's pid, with a valid signal number.
+    assert_eq!(
+        unsafe { libc::kill(logger.id() as libc::pid_t, libc::SIGKILL) },
+        0
+    );
+    let _ = logger.wait();
+    drop(Bus::open_with_prefix("replay-kill-cleanup", &prefix).unwrap());
+    clean_prefix(&prefix);
+
+    let fixed = dir.path().join("fixed.mcap");
+    let out = replay(
+        &[
+            "recover",
+            file.to_str().unwrap(),
+            "-o",
+            fixed.to_str().unwrap(),
+        ],
+        &[],
+    );
+    let text = stdout(&out);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("unfinished or damaged file"), "{text}");
+    for topic in [
+        "/onav/mocap/frames",
+        "/onav/robot/cmd",
+        "/onav/control/state",
+        "/onav/control/timing",
+        "/tf",
+        "/cmd_vel",
+    ] {
+        assert!(
+            text.contains(&format!("saved {topic} {N}\n")),
+            "{topic}: {text}"
+        );
+    }
+    let py = python_seeking_counts(&fixed);
+    for topic in [
+        "/onav/mocap/frames",
+        "/onav/robot/cmd",
+        "/onav/control/state",
+        "/onav/control/timing",
+        "/tf",
+        "/cmd_vel",
+    ] {
+        assert_eq!(py["decoded"][topic], N, "{topic}: {py}");
+        assert_eq!(py["summary"][topic], N, "{topic}: {py}");
+    }
+    assert_eq!(py["decoded"]["/onav/trial/events"], 1, "{py}");
+}
+
+/// Plays a source at full speed into a subscriber of this test (drained while it plays);
+/// returns the frames received.
+fn play_into_subscriber(source: &std::path::Path, extra: &[&str]) -> Vec<MocapFrame> {
+    let prefix = unique_prefix(&format!(
+        "play{}",
+        source.file_stem().unwrap().to_string_lossy()
+    ));
+    let bus = Bus::open_with_prefix("replay-play-test", &prefix).unwrap();
+    let mut sub = bus.mocap_subscriber().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_onav-replay"))
+        .args(["play", source.to_str().unwrap(), "--speed", "0"])
+        .args(extra)
+        .env("ONAV_IOX_PREFIX", &prefix)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut frames = Vec::new();
+    let deadline = Instant::now() + WAIT;
+    let status = loop {
+        // Wakes on the player's publisher appearing (its lead-in leaves time to connect) and
+        // on every frame.
+        sub.wait(Duration::from_millis(50)).unwrap();
+        while let Some(f) = sub.try_recv().unwrap() {
+            frames.push(f);
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "play did not finish");
+    };
+    while let Some(f) = sub.try_recv().unwrap() {
+        frames.push(f);
+    }
+    let mut text = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut text).unwrap();
+    clean_prefix(&prefix);
+    assert!(status.success(), "{text}");
+    assert!(text.contains("humans only"), "{text}");
+    assert_eq!(sub.gaps(), 0, "frames lost on the way");
+    frames
+}
+
+#[test]
+fn play_turns_a_scenario_and_an_eth_file_into_human_only_frames() {
+    let frames = play_into_subscriber(&root().join("configs/scenarios/head-on.toml"), &[]);
+    assert!(frames.len() > 100, "{} frames", frames.len());
+    assert!(frames.iter().all(|f| f.body_by_name("jackal").is_none()));
+    assert!(
+        frames.iter().all(|f| f.body_count == 1),
+        "one human in head-on"
+    );
+
+    // An ETH/UCY file: `frame ped_id x y`, 25 fps, frames stepping by 10 (0.4 s).
+    let dir = tempfile::tempdir().unwrap();
+    let eth = dir.path().join("two.txt");
+    std::fs::write(
+        &eth,
+        "0 1 0.0 0.0\n0 2 5.0 0.0\n10 1 0.4 0.0\n10 2 5.0 0.4\n20 1 0.8 0.0\n30 2 5.0 1.2\n",
+    )
+    .unwrap();
+    let frames = play_into_subscriber(&eth, &["--rate-hz", "10"]);
+    // 1.2 s of recording at 10 Hz: frames at 0.0 .. 1.2 s.
+    assert_eq!(frames.len(), 13, "{frames:?}");
+    assert_eq!(frames[0].body_count, 2);
+    assert_eq!(frames[0].bodies[0].name(), "p1");
+    assert_eq!(frames[12].body_count, 1, "person 1 left at 0.8 s");
+    assert!((frames[4].bodies[0].pos[0] - 0.4).abs() < 1e-9);
+}

@@ -1,0 +1,511 @@
+//! Test helpers for the VRPN tests: a VRPN tracker server on 127.0.0.1 that speaks the protocol
+//! byte for byte through `onav_wire::vrpn`'s encoder, and the real `onav-ingest` binary.
+
+#![allow(clippy::unwrap_used, dead_code)] // Tests may unwrap (shop rule); not every test uses all.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use onav_bus::ipc::{Subscriber, PREFIX_ENV};
+use onav_bus::MocapFrame;
+use onav_wire::vrpn::{self, Message, MessageBody, PosQuat, Timestamp};
+
+/// How long the binary may take to print READY.
+pub const STARTUP: Duration = Duration::from_secs(30);
+/// Longest wait for something to show on the bus or a socket.
+pub const WAIT: Duration = Duration::from_secs(15);
+
+/// Seconds of the first report's time stamp.
+pub const BASE_SEC: u32 = 1_700_000_000;
+/// Report period of the test servers' clock, ns (100 Hz).
+pub const PERIOD_NS: u64 = 10_000_000;
+
+/// The time stamp of batch `k` (100 Hz from `BASE_SEC`).
+pub fn time_of(k: u64) -> Timestamp {
+    Timestamp {
+        sec: BASE_SEC + (k / 100) as u32,
+        usec: ((k % 100) * 10_000) as u32,
+    }
+}
+
+/// The batch index of a frame's `source_time_ns`.
+pub fn batch_of(frame: &MocapFrame) -> u64 {
+    frame
+        .source_time_ns
+        .saturating_sub(u64::from(BASE_SEC) * 1_000_000_000)
+        / PERIOD_NS
+}
+
+/// Where the jackal (Tracker0 sensor 0) is in batch `k`, metres.
+pub fn jackal_pos(k: u64) -> [f64; 3] {
+    [1.0 + 0.01 * k as f64, -0.5, 0.08]
+}
+
+/// Where h1 (Tracker0 sensor 1) is in batch `k`, metres.
+pub fn h1_pos(k: u64) -> [f64; 3] {
+    [4.0, 1.0 - 0.01 * k as f64, 0.0]
+}
+
+/// The jackal's orientation, VRPN order (x, y, z, w): yaw 90 degrees.
+pub fn jackal_quat_xyzw() -> [f64; 4] {
+    let h = std::f64::consts::FRAC_PI_4;
+    [0.0, 0.0, h.sin(), h.cos()]
+}
+
+/// h1's orientation, VRPN order: 0.3 rad about (1, 1, 1) / sqrt(3).
+pub fn h1_quat_xyzw() -> [f64; 4] {
+    let (s, c) = (0.15f64.sin(), 0.15f64.cos());
+    let a = s / 3f64.sqrt();
+    [a, a, a, c]
+}
+
+/// `xyzw` reordered to the bus's `[w, x, y, z]`.
+pub fn wxyz(q: [f64; 4]) -> [f64; 4] {
+    [q[3], q[0], q[1], q[2]]
+}
+
+/// The server's ids (deliberately not the client's numbering).
+pub mod ids {
+    /// Sender "Wand": not configured.
+    pub const WAND: i32 = 1;
+    /// Sender "Tracker0".
+    pub const TRACKER0: i32 = 2;
+    /// Type "vrpn_Tracker Velocity".
+    pub const VELOCITY: i32 = 4;
+    /// Type "vrpn_Tracker Pos_Quat".
+    pub const POS_QUAT: i32 = 5;
+}
+
+/// A listening test server.
+pub struct Server {
+    listener: TcpListener,
+    /// Its port on 127.0.0.1.
+    pub port: u16,
+}
+
+impl Server {
+    /// Listens on a free port of 127.0.0.1.
+    pub fn bind() -> Server {
+        let listener = TcpListener::bind("127.0.0.1:0").expect("bind test server");
+        let port = listener.local_addr().unwrap().port();
+        Server { listener, port }
+    }
+
+    /// Listens on `port` again (the server coming back), retrying for a bounded time.
+    pub fn rebind(port: u16) -> Server {
+        let deadline = Instant::now() + WAIT;
+        loop {
+            match TcpListener::bind(("127.0.0.1", port)) {
+                Ok(listener) => return Server { listener, port },
+                Err(e) if Instant::now() < deadline => {
+                    eprintln!("rebind {port}: {e}; retrying");
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => panic!("cannot listen on {port} again: {e}"),
+            }
+        }
+    }
+
+    /// The next client, within [`WAIT`]; does the server half of the handshake.
+    pub fn accept(&self) -> Peer {
+        self.accept_trickled(None)
+    }
+
+    /// [`Server::accept`], writing everything (the cookie included) `chunk` bytes at a time.
+    pub fn accept_trickled(&self, trickle: Option<(usize, Duration)>) -> Peer {
+        self.listener.set_nonblocking(true).unwrap();
+        let deadline = Instant::now() + WAIT;
+        let stream = loop {
+            match self.listener.accept() {
+                Ok((stream, _)) => break stream,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    assert!(Instant::now() < deadline, "no client within {WAIT:?}");
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(e) => panic!("accept: {e}"),
+            }
+        };
+        stream.set_nonblocking(false).unwrap();
+        Peer::handshake(stream, trickle)
+    }
+}
+
+/// One client connection, server side.
+pub struct Peer {
+    stream: TcpStream,
+    seq: u32,
+    /// Write this many bytes at a time, pausing this long between writes (the slow server).
+    pub trickle: Option<(usize, Duration)>,
+    /// Names the client described (`s<id>:<name>` and `t<id>:<name>`), filled by a reader.
+    pub client_names: Arc<Mutex<Vec<String>>>,
+}
+
+impl Peer {
+    /// Writes the server cookie, reads and checks the client's (as `setup_new_connection` and
+    /// `finish_new_connection_setup` do), and starts reading the client's messages.
+    fn handshake(stream: TcpStream, trickle: Option<(usize, Duration)>) -> Peer {
+        stream.set_nodelay(true).unwrap();
+        stream.set_read_timeout(Some(WAIT)).unwrap();
+        let mut peer = Peer {
+            stream,
+            seq: 0,
+            trickle,
+            client_names: Arc::new(Mutex::new(Vec::new())),
+        };
+        assert!(peer.write(&vrpn::encode_cookie(0)), "server cookie");
+        let mut cookie = [0u8; vrpn::COOKIE_SIZE];
+        peer.stream.read_exact(&mut cookie).expect("client cookie");
+        let c = vrpn::check_cookie(&cookie).expect("the client's cookie is VRPN 07");
+        assert_eq!(c.log_mode, 0, "the client asks for no logging");
+        let names = Arc::clone(&peer.client_names);
+        let mut reader = peer.stream.try_clone().unwrap();
+        std::thread::spawn(move || {
+            let mut buf = Vec::new();
+            let mut chunk = [0u8; 4096];
+            while let Ok(n @ 1..) = reader.read(&mut chunk) {
+                buf.extend_from_slice(&chunk[..n]);
+                while let Ok((m, used)) = vrpn::decode(&buf) {
+                    let name = match m.body {
+                        MessageBody::SenderDescription { id, name } => format!("s{id}:{name}"),
+                        MessageBody::TypeDescription { id, name } => format!("t{id}:{name}"),
+                        other => format!("{other:?}"),
+                    };
+                    names.lock().unwrap().push(name);
+                    buf.drain(..used);
+                }
+            }
+        });
+        peer
+    }
+
+    /// Writes bytes, trickled when asked to. Returns false once the client is gone.
+    pub fn write(&mut self, bytes: &[u8]) -> bool {
+        match self.trickle {
+            None => self.stream.write_all(bytes).is_ok(),
+            Some((chunk, pause)) => {
+                for part in bytes.chunks(chunk.max(1)) {
+                    if self.stream.write_all(part).is_err() {
+                        return false;
+                    }
+                    std::thread::sleep(pause);
+                }
+                true
+            }
+        }
+    }
+
+    /// One message, encoded with the crate's encoder.
+    pub fn encode(&mut self, time: Timestamp, body: MessageBody<'_>) -> Vec<u8> {
+        let mut out = vec![0u8; vrpn::MAX_MESSAGE_LEN];
+        let n = vrpn::encode(
+            &Message {
+                time,
+                seq: self.seq,
+                body,
+            },
+            &mut out,
+        )
+        .unwrap();
+        self.seq += 1;
+        out.truncate(n);
+        out
+    }
+
+    /// The server's names, as a VRPN server with a `Wand` and a `Tracker0` sends them.
+    pub fn describe(&mut self) -> bool {
+        let t = time_of(0);
+        let mut wire = Vec::new();
+        let senders = [
+            (0, vrpn::CONTROL_SENDER),
+            (ids::WAND, "Wand"),
+            (ids::TRACKER0, "Tracker0"),
+        ];
+        for (id, name) in senders {
+            wire.extend(self.encode(t, MessageBody::SenderDescription { id, name }));
+        }
+        let types = vrpn::CONTROL_TYPES
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (i as i32, *n));
+        let types: Vec<_> = types
+            .chain([
+                (ids::VELOCITY, "vrpn_Tracker Velocity"),
+                (ids::POS_QUAT, vrpn::POS_QUAT_TYPE),
+            ])
+            .collect();
+        for (id, name) in types {
+            wire.extend(self.encode(t, MessageBody::TypeDescription { id, name }));
+        }
+        self.write(&wire)
+    }
+
+    /// A Pos_Quat report message.
+    pub fn report(
+        &mut self,
+        k: u64,
+        sender: i32,
+        sensor: i32,
+        pos: [f64; 3],
+        quat_xyzw: [f64; 4],
+    ) -> Vec<u8> {
+        let payload = PosQuat {
+            sensor,
+            pos,
+            quat_xyzw,
+        }
+        .encode();
+        self.encode(
+            time_of(k),
+            MessageBody::User {
+                type_id: ids::POS_QUAT,
+                sender,
+                payload: &payload,
+            },
+        )
+    }
+
+    /// Batch `k` as one write: h1, the jackal, an unconfigured sensor 2 of Tracker0, a Wand
+    /// report, and a velocity message.
+    pub fn batch_bytes(&mut self, k: u64) -> Vec<u8> {
+        let mut wire = self.report(k, ids::TRACKER0, 1, h1_pos(k), h1_quat_xyzw());
+        wire.extend(self.report(k, ids::TRACKER0, 0, jackal_pos(k), jackal_quat_xyzw()));
+        wire.extend(self.report(k, ids::TRACKER0, 2, [0.0; 3], [0.0, 0.0, 0.0, 1.0]));
+        wire.extend(self.report(k, ids::WAND, 0, [0.5; 3], [0.0, 0.0, 0.0, 1.0]));
+        let velocity = [0u8; 72];
+        wire.extend(self.encode(
+            time_of(k),
+            MessageBody::User {
+                type_id: ids::VELOCITY,
+                sender: ids::TRACKER0,
+                payload: &velocity,
+            },
+        ));
+        wire
+    }
+
+    /// Sends batch `k`.
+    pub fn batch(&mut self, k: u64) -> bool {
+        let wire = self.batch_bytes(k);
+        self.write(&wire)
+    }
+
+    /// Streams batches `from..` at about 100 Hz until `stop` says so or the client leaves;
+    /// returns the next batch index.
+    pub fn stream_until(&mut self, from: u64, stop: &dyn Fn(u64) -> bool) -> u64 {
+        let mut k = from;
+        while !stop(k) {
+            if !self.batch(k) {
+                break;
+            }
+            k += 1;
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        k
+    }
+}
+
+impl Drop for Peer {
+    /// Closes the connection for both directions (the reader thread holds a clone of the socket,
+    /// so dropping alone would not).
+    fn drop(&mut self) {
+        let _ = self.stream.shutdown(std::net::Shutdown::Both);
+    }
+}
+
+/// A running `onav-ingest`, killed if the test fails before stopping it (its log is then printed).
+pub struct Ingest {
+    child: Child,
+    lines: Receiver<String>,
+    log: PathBuf,
+}
+
+impl Ingest {
+    /// Starts the binary on `config`; its stderr goes to `log.txt` next to the config.
+    pub fn start(prefix: &str, config: &Path) -> Ingest {
+        let log = config.with_file_name("log.txt");
+        let stderr = std::fs::File::create(&log).expect("log file");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_onav-ingest"))
+            .arg("--config")
+            .arg(config)
+            .env(PREFIX_ENV, prefix)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(stderr)
+            .spawn()
+            .expect("spawn onav-ingest");
+        let stdout = child.stdout.take().expect("stdout piped");
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Ingest { child, lines, log }
+    }
+
+    /// The next stdout line that starts with `prefix`, within `timeout`.
+    pub fn line_starting(&self, prefix: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) if line.starts_with(prefix) => return line,
+                Ok(_) => {}
+                Err(RecvTimeoutError::Timeout) => panic!("no {prefix:?} line within {timeout:?}"),
+                Err(RecvTimeoutError::Disconnected) => {
+                    panic!("onav-ingest closed stdout before {prefix:?}")
+                }
+            }
+        }
+    }
+
+    /// Sends SIGTERM, then returns the exit code and the stats line within a bounded wait.
+    pub fn stop(mut self) -> (i32, String) {
+        // SAFETY: kill(2) on our own child's pid; no memory is involved.
+        let rc = unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        assert_eq!(rc, 0, "kill failed");
+        let stats = self.line_starting("onav-ingest stats:", WAIT);
+        loop {
+            match self.lines.recv_timeout(WAIT) {
+                Ok(_) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+                Err(RecvTimeoutError::Timeout) => panic!("onav-ingest did not exit after SIGTERM"),
+            }
+        }
+        let status = self.child.wait().expect("wait");
+        (status.code().unwrap_or(-1), stats)
+    }
+
+    /// The stderr log so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Ingest {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        if std::thread::panicking() {
+            eprintln!("--- onav-ingest stderr ---\n{}", self.log());
+        }
+    }
+}
+
+/// An iceoryx2 prefix no other test or run shares.
+pub fn unique_prefix(test: &str) -> String {
+    format!(
+        "onav_test_vrpn_{test}_{}_{}_",
+        std::process::id(),
+        onav_bus::monotonic_ns() % 1_000_000_000
+    )
+}
+
+/// A bare ingest config for a VRPN server on `port`, Tracker0 sensors 0 and 1 as jackal and h1,
+/// with `extra` lines added to the `[vrpn]` table.
+pub fn write_config(dir: &Path, port: u16, extra: &str) -> PathBuf {
+    let path = dir.join("ingest.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "source_kind = \"vrpn\"\nbodies = [\"jackal\", \"h1\"]\nstats_interval_s = 0\n\n\
+             [vrpn]\nserver = \"127.0.0.1:{port}\"\n\
+             sensors = [\n  {{ tracker = \"Tracker0\", sensor = 0, body = \"jackal\" }},\n  \
+             {{ tracker = \"Tracker0@127.0.0.1\", sensor = 1, body = \"h1\" }},\n]\n{extra}\n"
+        ),
+    )
+    .expect("write config");
+    path
+}
+
+/// Reads frames off the bus until one satisfies `pred` (returned), within [`WAIT`]; every frame
+/// read goes to `seen`.
+pub fn frame_where(
+    sub: &mut Subscriber<MocapFrame>,
+    seen: &mut Vec<MocapFrame>,
+    what: &str,
+    pred: impl Fn(&MocapFrame) -> bool,
+) -> MocapFrame {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        while let Some(frame) = sub.try_recv().expect("receive") {
+            seen.push(frame);
+            if pred(&frame) {
+                return frame;
+            }
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        assert!(!left.is_zero(), "no frame where {what} within {WAIT:?}");
+        sub.wait(left.min(Duration::from_millis(200)))
+            .expect("wait");
+    }
+}
+
+/// Both bodies tracked.
+pub fn all_tracked(frame: &MocapFrame) -> bool {
+    frame.body_count == 2 && frame.bodies().iter().all(|b| b.is_tracked())
+}
+
+/// No body tracked.
+pub fn none_tracked(frame: &MocapFrame) -> bool {
+    frame.body_count == 2 && frame.bodies().iter().all(|b| !b.is_tracked())
+}
+
+/// A body's position as a function of the batch index.
+type PoseOf = fn(u64) -> [f64; 3];
+
+/// Checks a frame against what the test servers send: bodies in config order, every tracked
+/// body at the pose of batch `k` or `k - 1` (a batch split over two reads) of the frame's
+/// time stamp, quaternions in `[w, x, y, z]`.
+pub fn assert_frame_is_what_was_sent(frame: &MocapFrame) {
+    let names: Vec<_> = frame.bodies().iter().map(|b| (b.id, b.name())).collect();
+    assert_eq!(names, [(0, "jackal"), (1, "h1")], "{frame:?}");
+    if frame.source_time_ns == 0 {
+        assert!(frame.bodies().iter().all(|b| !b.is_tracked()), "{frame:?}");
+        return;
+    }
+    let k = batch_of(frame);
+    let expected: [(PoseOf, [f64; 4]); 2] = [
+        (jackal_pos, wxyz(jackal_quat_xyzw())),
+        (h1_pos, wxyz(h1_quat_xyzw())),
+    ];
+    for (body, (pos_of, quat)) in frame.bodies().iter().zip(expected) {
+        assert!(
+            body.pos.iter().chain(&body.quat).all(|v| v.is_finite()),
+            "{body:?}"
+        );
+        if !body.is_tracked() {
+            continue;
+        }
+        assert!(
+            body.pos == pos_of(k) || (k > 0 && body.pos == pos_of(k - 1)),
+            "{} at {:?}, batch {k} sent {:?}",
+            body.name(),
+            body.pos,
+            pos_of(k)
+        );
+        for (got, want) in body.quat.iter().zip(quat) {
+            assert!(
+                (got - want).abs() < 1e-12,
+                "{} quat {:?} want {quat:?}",
+                body.name(),
+                body.quat
+            );
+        }
+    }
+}
+
+/// The value of `key=` in a stats line.
+pub fn stat(line: &str, key: &str) -> u64 {
+    line.split_whitespace()
+        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no {key} in {line:?}"))
+}

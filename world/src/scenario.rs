@@ -1,0 +1,639 @@
+//! Scenario files: the TOML description of one trial of the virtual lab, and its validation.
+//!
+//! Top-level keys (defaults in brackets):
+//!
+//! | key | meaning |
+//! |---|---|
+//! | `name` | the trial's name (reported in `summary.json`) |
+//! | `period_s` | the loop period, s (> 0, <= 1) |
+//! | `duration_s` | the longest the trial runs, s (> 0) |
+//! | `collision_radius_m` | a robot-human distance below this is a collision [0.4] |
+//! | `pass_radius_m` | a human counts as passed only if it came this close [3.0] |
+//! | `stop_at_goal` | end the trial at the tick the robot arrives [true] |
+//! | `[robot]` | `start = [x, y]`, `heading_deg`, `goal = [x, y]`, `name` ["jackal"], and the platform's limits `v_max` [2.0], `omega_max` [4.0], `accel_max` [20], `angular_accel_max` [25] |
+//! | `[nav]` | the law's parameters: a preset and overrides ([`onav_nav::params`]) |
+//! | `[mocap]` | the virtual Vicon: `rate_hz` [100], `noise_m` (position std dev) [0.0005], `heading_noise_deg` [0], `seed` [1] |
+//! | `[[human]]` | a scripted human (see [`HumanConfig`]) |
+//! | `[[recorded]]` | real people from an ETH/UCY file (see [`RecordedConfig`]) |
+//!
+//! Relative paths are relative to the folder of the scenario file.
+//!
+//! ```
+//! use onav_world::scenario::Scenario;
+//! let text = r#"
+//! name = "head-on"
+//! period_s = 0.01
+//! duration_s = 20
+//! [robot]
+//! start = [0.0, 0.0]
+//! heading_deg = 90
+//! goal = [0.0, 6.1]
+//! [nav]
+//! preset = "deadlock"
+//! [[human]]
+//! start = [0.0, 6.1]
+//! goal = [0.0, -1.0]
+//! speed = 1.09
+//! "#;
+//! let scenario = Scenario::from_toml_str(text, std::path::Path::new(".")).unwrap();
+//! assert_eq!(scenario.humans.len(), 1);
+//! assert_eq!(scenario.mocap.rate_hz, 100.0);
+//! ```
+
+use onav_bus::MAX_BODIES;
+use onav_nav::params::{NavConfig, NavParams, ParamError, PlatformLimits};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Most humans a scenario can hold: one mocap frame carries the robot and up to this many more bodies.
+pub const MAX_HUMANS: usize = MAX_BODIES - 1;
+
+/// One trial of the virtual lab.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// The trial's name.
+    pub name: String,
+    /// The loop period (the law's step), s.
+    pub period_s: f64,
+    /// The longest the trial runs, s.
+    pub duration_s: f64,
+    /// A robot-human distance below this is a collision, m.
+    #[serde(default = "default_collision_radius")]
+    pub collision_radius_m: f64,
+    /// A human farther than this at closest approach was not passed (side "none"), m.
+    #[serde(default = "default_pass_radius")]
+    pub pass_radius_m: f64,
+    /// End the trial at the tick the robot arrives at its goal.
+    #[serde(default = "default_true")]
+    pub stop_at_goal: bool,
+    /// The robot.
+    pub robot: RobotConfig,
+    /// The law's parameters.
+    #[serde(default)]
+    pub nav: NavConfig,
+    /// The virtual Vicon.
+    #[serde(default)]
+    pub mocap: MocapConfig,
+    /// Scripted humans.
+    #[serde(default, rename = "human")]
+    pub humans: Vec<HumanConfig>,
+    /// Recorded people.
+    #[serde(default)]
+    pub recorded: Vec<RecordedConfig>,
+    /// The folder relative paths are resolved against (the scenario file's folder).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+fn default_collision_radius() -> f64 {
+    0.4
+}
+fn default_pass_radius() -> f64 {
+    3.0
+}
+fn default_true() -> bool {
+    true
+}
+
+/// The robot's start, goal and platform.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Start position `[x, y]`, m.
+    pub start: [f64; 2],
+    /// Start heading, degrees counter-clockwise from +x.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// Goal position `[x, y]`, m.
+    pub goal: [f64; 2],
+    /// The robot's mocap body name.
+    #[serde(default = "default_robot_name")]
+    pub name: String,
+    /// Platform speed limit, m/s (Jackal 2.0).
+    pub v_max: Option<f64>,
+    /// Platform turn-rate limit, rad/s (Jackal 4.0).
+    pub omega_max: Option<f64>,
+    /// Platform acceleration limit, m/s² (Jackal 20).
+    pub accel_max: Option<f64>,
+    /// Platform angular acceleration limit, rad/s² (Jackal 25).
+    pub angular_accel_max: Option<f64>,
+}
+
+fn default_robot_name() -> String {
+    "jackal".to_string()
+}
+
+impl RobotConfig {
+    /// The platform's limits (the Jackal's where not given).
+    pub fn limits(&self) -> PlatformLimits {
+        let j = PlatformLimits::JACKAL;
+        PlatformLimits {
+            v_max: self.v_max.unwrap_or(j.v_max),
+            omega_max: self.omega_max.unwrap_or(j.omega_max),
+            accel_max: self.accel_max.unwrap_or(j.accel_max),
+            angular_accel_max: self.angular_accel_max.unwrap_or(j.angular_accel_max),
+        }
+    }
+}
+
+/// The virtual Vicon.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MocapConfig {
+    /// Frame rate, Hz.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// Standard deviation of the Gaussian position noise, m (Vicon: about 0.5 mm).
+    #[serde(default = "default_noise")]
+    pub noise_m: f64,
+    /// Standard deviation of the Gaussian heading noise, degrees.
+    #[serde(default)]
+    pub heading_noise_deg: f64,
+    /// Seed of the noise (ChaCha8).
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_rate() -> f64 {
+    100.0
+}
+fn default_noise() -> f64 {
+    0.0005
+}
+fn default_seed() -> u64 {
+    1
+}
+
+impl Default for MocapConfig {
+    fn default() -> Self {
+        MocapConfig {
+            rate_hz: default_rate(),
+            noise_m: default_noise(),
+            heading_noise_deg: 0.0,
+            seed: default_seed(),
+        }
+    }
+}
+
+/// How a scripted human walks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Behaviour {
+    /// Straight from start to goal.
+    #[default]
+    Straight,
+    /// To the goal shifted `offset_m` to the human's own left (relative to its direction of travel).
+    BearLeft,
+    /// To the goal shifted `offset_m` to the human's own right.
+    BearRight,
+    /// Straight, standing still for `pause_s` from `pause_at_s`.
+    Pause,
+}
+
+/// A scripted human: walks from `start` to `goal` at `speed`, then stands at the goal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HumanConfig {
+    /// Mocap body id (default: the next free one from 1).
+    pub id: Option<u32>,
+    /// Mocap body name (default `h<id>`).
+    pub name: Option<String>,
+    /// Start position `[x, y]`, m.
+    pub start: [f64; 2],
+    /// Goal position `[x, y]`, m (before any bearing offset).
+    pub goal: [f64; 2],
+    /// Walking speed, m/s.
+    pub speed: f64,
+    /// How the human walks.
+    #[serde(default)]
+    pub behaviour: Behaviour,
+    /// The sideways shift of the goal when bearing left or right, m.
+    #[serde(default = "default_offset")]
+    pub offset_m: f64,
+    /// When the pause starts, s (behaviour "pause").
+    pub pause_at_s: Option<f64>,
+    /// How long the pause lasts, s (behaviour "pause").
+    pub pause_s: Option<f64>,
+    /// When the human sets off, s.
+    #[serde(default)]
+    pub start_s: f64,
+}
+
+fn default_offset() -> f64 {
+    1.0
+}
+
+/// Real people: the tracks of an ETH/UCY file (`frame ped_id x y`, 25 frames/s) in the trial's time window.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordedConfig {
+    /// The file, relative to the scenario's folder.
+    pub file: PathBuf,
+    /// The file time that maps to scenario t = 0, s.
+    #[serde(default)]
+    pub start_s: f64,
+    /// Shift `[x, y]` applied first, m.
+    #[serde(default)]
+    pub offset: [f64; 2],
+    /// Rotation about the origin applied after the shift, degrees.
+    #[serde(default)]
+    pub rotate_deg: f64,
+    /// Keep at most this many people (the first to appear).
+    pub max_people: Option<usize>,
+    /// Keep only these pedestrian ids of the file.
+    pub ids: Option<Vec<u32>>,
+}
+
+/// A scenario that cannot be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The scenario file.
+        path: PathBuf,
+        /// The IO error.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or has an unknown or mistyped key (the message names it and its line).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The scenario file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value is out of its bound.
+    #[error("{field}: {message}")]
+    Invalid {
+        /// The key at fault, e.g. `period_s` or `human[1].speed`.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A referenced file does not exist.
+    #[error("{field}: file {path} not found")]
+    MissingFile {
+        /// The key, e.g. `recorded[0].file`.
+        field: String,
+        /// The resolved path.
+        path: PathBuf,
+    },
+    /// The `[nav]` table is invalid (the message names the key).
+    #[error(transparent)]
+    Nav(#[from] ParamError),
+}
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+fn check(
+    ok: bool,
+    field: impl Into<String>,
+    message: impl Into<String>,
+) -> Result<(), ScenarioError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(invalid(field, message))
+    }
+}
+
+fn finite_point(p: &[f64; 2], field: String) -> Result<(), ScenarioError> {
+    check(p.iter().all(|v| v.is_finite()), field, "must be finite")
+}
+
+impl Scenario {
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Scenario::from_toml_str(&text, &base).map_err(|e| match e {
+            ScenarioError::Parse { message, .. } => ScenarioError::Parse {
+                path: path.to_path_buf(),
+                message,
+            },
+            other => other,
+        })
+    }
+
+    /// Parses and validates a scenario; relative paths are resolved against `base_dir`.
+    pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Scenario, ScenarioError> {
+        let mut scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: PathBuf::from("<scenario>"),
+            message: e.to_string(),
+        })?;
+        scenario.base_dir = base_dir.to_path_buf();
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// A path of the scenario resolved against its folder.
+    pub fn resolve_path(&self, path: &Path) -> PathBuf {
+        if path.is_absolute() {
+            path.to_path_buf()
+        } else {
+            self.base_dir.join(path)
+        }
+    }
+
+    /// The law's parameters (the `[nav]` table resolved and validated).
+    pub fn nav_params(&self) -> Result<NavParams, ScenarioError> {
+        Ok(self.nav.resolve()?)
+    }
+
+    /// Checks every value; the error names the key at fault.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        check(!self.name.is_empty(), "name", "must not be empty")?;
+        check(
+            self.period_s.is_finite() && self.period_s > 0.0 && self.period_s <= 1.0,
+            "period_s",
+            format!("{} is not in (0, 1]", self.period_s),
+        )?;
+        check(
+            self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 3600.0,
+            "duration_s",
+            format!("{} is not in (0, 3600]", self.duration_s),
+        )?;
+        check(
+            self.duration_s >= self.period_s,
+            "duration_s",
+            format!("{} is shorter than period_s", self.duration_s),
+        )?;
+        check(
+            self.collision_radius_m.is_finite() && self.collision_radius_m >= 0.0,
+            "collision_radius_m",
+            format!("{} is not >= 0", self.collision_radius_m),
+        )?;
+        check(
+            self.pass_radius_m.is_finite() && self.pass_radius_m > 0.0,
+            "pass_radius_m",
+            format!("{} is not > 0", self.pass_radius_m),
+        )?;
+
+        let r = &self.robot;
+        finite_point(&r.start, "robot.start".into())?;
+        finite_point(&r.goal, "robot.goal".into())?;
+        check(
+            r.heading_deg.is_finite(),
+            "robot.heading_deg",
+            "must be finite",
+        )?;
+        check(!r.name.is_empty(), "robot.name", "must not be empty")?;
+        check(
+            r.start != r.goal,
+            "robot.goal",
+            "must differ from robot.start",
+        )?;
+        for (field, v) in [
+            ("robot.v_max", r.v_max),
+            ("robot.omega_max", r.omega_max),
+            ("robot.accel_max", r.accel_max),
+            ("robot.angular_accel_max", r.angular_accel_max),
+        ] {
+            if let Some(v) = v {
+                check(v.is_finite() && v > 0.0, field, format!("{v} is not > 0"))?;
+            }
+        }
+        self.nav_params()?;
+
+        let m = &self.mocap;
+        check(
+            m.rate_hz.is_finite() && m.rate_hz > 0.0 && m.rate_hz <= 10_000.0,
+            "mocap.rate_hz",
+            format!("{} is not in (0, 10000]", m.rate_hz),
+        )?;
+        check(
+            m.noise_m.is_finite() && m.noise_m >= 0.0,
+            "mocap.noise_m",
+            format!("{} is not >= 0", m.noise_m),
+        )?;
+        check(
+            m.heading_noise_deg.is_finite() && m.heading_noise_deg >= 0.0,
+            "mocap.heading_noise_deg",
+            format!("{} is not >= 0", m.heading_noise_deg),
+        )?;
+
+        let mut ids = Vec::new();
+        for (i, h) in self.humans.iter().enumerate() {
+            let f = |key: &str| format!("human[{i}].{key}");
+            finite_point(&h.start, f("start"))?;
+            finite_point(&h.goal, f("goal"))?;
+            check(
+                h.speed.is_finite() && h.speed > 0.0,
+                f("speed"),
+                format!("{} is not > 0", h.speed),
+            )?;
+            check(
+                h.offset_m.is_finite() && h.offset_m >= 0.0,
+                f("offset_m"),
+                format!("{} is not >= 0", h.offset_m),
+            )?;
+            check(
+                h.start_s.is_finite() && h.start_s >= 0.0,
+                f("start_s"),
+                format!("{} is not >= 0", h.start_s),
+            )?;
+            if matches!(h.behaviour, Behaviour::BearLeft | Behaviour::BearRight) {
+                check(
+                    h.start != h.goal,
+                    f("goal"),
+                    "must differ from start to bear left or right",
+                )?;
+            }
+            match (h.behaviour, h.pause_at_s, h.pause_s) {
+                (Behaviour::Pause, Some(at), Some(len)) => {
+                    check(
+                        at.is_finite() && at >= 0.0,
+                        f("pause_at_s"),
+                        format!("{at} is not >= 0"),
+                    )?;
+                    check(
+                        len.is_finite() && len >= 0.0,
+                        f("pause_s"),
+                        format!("{len} is not >= 0"),
+                    )?;
+                }
+                (Behaviour::Pause, None, _) => {
+                    return Err(invalid(
+                        f("pause_at_s"),
+                        "required with behaviour \"pause\"",
+                    ))
+                }
+                (Behaviour::Pause, _, None) => {
+                    return Err(invalid(f("pause_s"), "required with behaviour \"pause\""))
+                }
+                (_, Some(_), _) => {
+                    return Err(invalid(
+                        f("pause_at_s"),
+                        "only applies to behaviour \"pause\"",
+                    ))
+                }
+                (_, _, Some(_)) => {
+                    return Err(invalid(f("pause_s"), "only applies to behaviour \"pause\""))
+                }
+                _ => {}
+            }
+            if let Some(id) = h.id {
+                check(id != 0, f("id"), "0 is the robot's body id")?;
+                check(!ids.contains(&id), f("id"), format!("{id} is used twice"))?;
+                ids.push(id);
+            }
+            if let Some(name) = &h.name {
+                check(
+                    !name.is_empty() && *name != r.name,
+                    f("name"),
+                    format!("{name:?} is empty or the robot's"),
+                )?;
+            }
+        }
+        for (i, rec) in self.recorded.iter().enumerate() {
+            let f = |key: &str| format!("recorded[{i}].{key}");
+            let path = self.resolve_path(&rec.file);
+            if !path.is_file() {
+                return Err(ScenarioError::MissingFile {
+                    field: f("file"),
+                    path,
+                });
+            }
+            check(rec.start_s.is_finite(), f("start_s"), "must be finite")?;
+            finite_point(&rec.offset, f("offset"))?;
+            check(
+                rec.rotate_deg.is_finite(),
+                f("rotate_deg"),
+                "must be finite",
+            )?;
+            if let Some(n) = rec.max_people {
+                check(
+                    n > 0 && n <= MAX_HUMANS,
+                    f("max_people"),
+                    format!("{n} is not in 1..={MAX_HUMANS}"),
+                )?;
+            }
+            if let Some(ids) = &rec.ids {
+                check(
+                    !ids.is_empty() && ids.len() <= MAX_HUMANS,
+                    f("ids"),
+                    format!("needs 1..={MAX_HUMANS} ids"),
+                )?;
+            }
+        }
+        check(
+            self.humans.len() <= MAX_HUMANS,
+            "human",
+            format!(
+                "{} humans; a mocap frame holds at most {MAX_HUMANS}",
+                self.humans.len()
+            ),
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEAD_ON: &str = r#"
+name = "head-on"
+period_s = 0.01
+duration_s = 20
+[robot]
+start = [0.0, 0.0]
+heading_deg = 90
+goal = [0.0, 6.1]
+[nav]
+preset = "deadlock"
+[[human]]
+start = [0.0, 6.1]
+goal = [0.0, -1.0]
+speed = 1.09
+"#;
+
+    fn err_of(text: &str) -> String {
+        Scenario::from_toml_str(text, Path::new("."))
+            .expect_err("refused")
+            .to_string()
+    }
+
+    #[test]
+    fn defaults_fill_in() {
+        let s = Scenario::from_toml_str(HEAD_ON, Path::new(".")).expect("ok");
+        assert_eq!(s.collision_radius_m, 0.4);
+        assert_eq!(s.mocap, MocapConfig::default());
+        assert_eq!(s.robot.name, "jackal");
+        assert_eq!(s.robot.limits(), PlatformLimits::JACKAL);
+        assert_eq!(s.humans[0].behaviour, Behaviour::Straight);
+        assert_eq!(s.humans[0].offset_m, 1.0);
+    }
+
+    #[test]
+    fn bad_values_are_refused_naming_the_field() {
+        let cases = [
+            ("period_s = 0.01", "period_s = 0", "period_s"),
+            ("period_s = 0.01", "period_s = -0.01", "period_s"),
+            ("duration_s = 20", "duration_s = 0", "duration_s"),
+            (
+                "preset = \"deadlock\"",
+                "preset = \"deadlok\"",
+                "nav.preset",
+            ),
+            (
+                "preset = \"deadlock\"",
+                "preset = \"deadlock\"\nbeta_deg = 0",
+                "nav.beta_deg",
+            ),
+            (
+                "preset = \"deadlock\"",
+                "preset = \"deadlock\"\nbeta_deg = 91",
+                "nav.beta_deg",
+            ),
+            ("speed = 1.09", "speed = 0", "human[0].speed"),
+            (
+                "speed = 1.09",
+                "speed = 1.09\nbehaviour = \"pause\"",
+                "human[0].pause_at_s",
+            ),
+            (
+                "goal = [0.0, 6.1]",
+                "goal = [0.0, 6.1]\nv_max = -1",
+                "robot.v_max",
+            ),
+        ];
+        for (from, to, field) in cases {
+            let err = err_of(&HEAD_ON.replacen(from, to, 1));
+            assert!(err.starts_with(field), "{to}: {err}");
+        }
+        let err = err_of(&format!("{HEAD_ON}[mocap]\nrate_hz = 0\n"));
+        assert!(err.starts_with("mocap.rate_hz"), "{err}");
+        let err = err_of(&format!("{HEAD_ON}[mocap]\nnoise_m = -0.001\n"));
+        assert!(err.starts_with("mocap.noise_m"), "{err}");
+    }
+
+    #[test]
+    fn unknown_keys_and_behaviours_are_refused_by_name() {
+        let err = err_of(&HEAD_ON.replacen("duration_s", "durration_s", 1));
+        assert!(err.contains("durration_s"), "{err}");
+        let err =
+            err_of(&HEAD_ON.replacen("speed = 1.09", "speed = 1.09\nbehaviour = \"zigzag\"", 1));
+        assert!(err.contains("zigzag"), "{err}");
+    }
+
+    #[test]
+    fn a_missing_recorded_file_is_named_with_its_resolved_path() {
+        let text = format!("{HEAD_ON}[[recorded]]\nfile = \"data/nope.txt\"\n");
+        let err = Scenario::from_toml_str(&text, Path::new("/tmp/somewhere"))
+            .expect_err("refused")
+            .to_string();
+        assert!(err.starts_with("recorded[0].file"), "{err}");
+        assert!(err.contains("/tmp/somewhere/data/nope.txt"), "{err}");
+    }
+}
