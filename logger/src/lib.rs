@@ -1,7 +1,6 @@
 //! The onav logger: every bus channel recorded to one MCAP file per trial, readable with no
 //! code of ours (`ros2msg` schemas, `cdr` messages), and read back bit for bit by replay.
 //!
-//! - [`cdr`]: the CDR (XCDR1 little-endian) encoder and decoder.
 //! - [`schema`]: the channels, their `ros2msg` schemas and each payload's CDR, both ways.
 //! - [`writer`]: [`TrialWriter`] (one trial to one MCAP file) and [`read_trial`] /
 //!   [`TrialReader`] (streaming, so an unfinished file yields its closed chunks).
@@ -23,7 +22,6 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
-pub mod cdr;
 pub mod run;
 pub mod schema;
 pub mod writer;

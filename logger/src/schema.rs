@@ -30,11 +30,11 @@
 //! assert_eq!(NavState::decode_cdr(&buf).unwrap(), state);
 //! ```
 
-use crate::cdr::{Block, CdrError, CdrReader, CdrWriter, BLOCK_LEN, KEEP_LOW_BYTES, PREFIX_LEN};
 use onav_bus::{
     Body, DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent, BODY_NAME_LEN, MAX_BODIES,
     REASON_LEN,
 };
+use onav_msg::cdr::{Block, CdrError, CdrReader, CdrWriter, BLOCK_LEN, KEEP_LOW_BYTES, PREFIX_LEN};
 
 /// MCAP schema encoding of every channel.
 pub const SCHEMA_ENCODING: &str = "ros2msg";

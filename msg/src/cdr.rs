@@ -9,15 +9,17 @@
 //!
 //! [`CdrWriter`] writes into a caller's `Vec<u8>`, which it clears first, so a reused buffer
 //! stops allocating once it has grown to the largest message. The elements of the long
-//! sequences (a frame's 32 bodies, `/tf`'s transforms) are written through a crate-private
-//! block: zeroed bytes at the end of the buffer that the fields go into with plain stores (no
-//! `Vec` bookkeeping per field, no staging copy), cut to length after; the bytes are the same
-//! as field by field, which the schema tests check against a field-by-field reference.
+//! sequences (a frame's 32 bodies, `/tf`'s transforms) are written through a [`Block`]:
+//! zeroed bytes at the end of the buffer that the fields go into with plain stores (no `Vec`
+//! bookkeeping per field, no staging copy), cut to length after; the bytes are the same as
+//! field by field, which the tests check against a field-by-field reference. The derived
+//! [`Field`](crate::Field) encoders use a block for every message whose largest CDR size
+//! ([`Field::MAX_CDR`](crate::Field::MAX_CDR)) fits in [`BLOCK_LEN`].
 //! [`CdrReader`] reads a borrowed slice and never panics on bad input: every read returns a
 //! [`CdrError`] instead.
 //!
 //! ```
-//! use onav_logger::cdr::{CdrReader, CdrWriter};
+//! use onav_msg::cdr::{CdrReader, CdrWriter};
 //! let mut buf = Vec::new();
 //! let mut w = CdrWriter::new(&mut buf);
 //! w.u32(7);
@@ -32,8 +34,10 @@
 /// The encapsulation header of little-endian plain CDR: representation id CDR_LE, no options.
 pub const HEADER_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
+use crate::field::Scalar;
+
 /// Length of the encapsulation header; alignment counts from here.
-const HEADER_LEN: usize = 4;
+pub const HEADER_LEN: usize = 4;
 
 /// Why a CDR message could not be decoded.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -136,9 +140,21 @@ impl<'a> CdrWriter<'a> {
         self.buf.push(value);
     }
 
+    /// An `int8`.
+    #[inline]
+    pub fn i8(&mut self, value: i8) {
+        self.buf.extend_from_slice(&value.to_le_bytes());
+    }
+
     /// A `uint16`, aligned to 2.
     #[inline]
     pub fn u16(&mut self, value: u16) {
+        self.put_aligned(value.to_le_bytes());
+    }
+
+    /// An `int16`, aligned to 2.
+    #[inline]
+    pub fn i16(&mut self, value: i16) {
         self.put_aligned(value.to_le_bytes());
     }
 
@@ -182,13 +198,26 @@ impl<'a> CdrWriter<'a> {
     /// follow each other with no padding). An empty array writes nothing.
     #[inline]
     pub fn f64_array(&mut self, values: &[f64]) {
+        self.scalars(values);
+    }
+
+    /// A primitive of any [`Scalar`] type, aligned to its size.
+    #[inline]
+    pub fn scalar<T: Scalar>(&mut self, value: T) {
+        value.write(self);
+    }
+
+    /// A fixed-size array of primitives: the elements, no count, aligned once (primitives
+    /// follow each other with no padding). An empty array writes nothing.
+    #[inline]
+    pub fn scalars<T: Scalar>(&mut self, values: &[T]) {
         if values.is_empty() {
             return;
         }
-        self.align(8);
-        self.buf.reserve(values.len() * 8);
+        self.align(T::SIZE);
+        self.buf.reserve(values.len() * T::SIZE);
         for v in values {
-            self.buf.extend_from_slice(&v.to_le_bytes());
+            v.extend_le(self.buf);
         }
     }
 
@@ -206,9 +235,10 @@ impl<'a> CdrWriter<'a> {
     }
 
     /// A `string` from bytes the caller has checked are UTF-8 (`string` without going back
-    /// to a `&str`: the check is done once, where the bytes come from).
+    /// to a `&str`: the check is done once, where the bytes come from, e.g.
+    /// [`text_len`](crate::text::text_len)).
     #[inline]
-    pub(crate) fn text(&mut self, utf8: &[u8]) {
+    pub fn text(&mut self, utf8: &[u8]) {
         let len = u32::try_from(utf8.len() + 1).unwrap_or(u32::MAX);
         self.u32(len);
         self.buf.extend_from_slice(utf8);
@@ -243,7 +273,7 @@ impl<'a> CdrWriter<'a> {
     /// are then cut to what it wrote. Fields go straight into the buffer, with no `Vec`
     /// capacity check each.
     #[inline(always)]
-    pub(crate) fn block(&mut self, fill: impl FnOnce(&mut Block<'_>)) {
+    pub fn block(&mut self, fill: impl FnOnce(&mut Block<'_>)) {
         let start = self.buf.len();
         self.buf.extend_from_slice(&[0; BLOCK_LEN]);
         let offset = start - HEADER_LEN;
@@ -266,10 +296,10 @@ impl<'a> CdrWriter<'a> {
 /// Bytes a [`Block`] holds: one `onav_msgs/Body` (at most 108 bytes) or one
 /// `TransformStamped` (a [`PREFIX_LEN`] prefix and at most 100 bytes more). Small enough to
 /// be zeroed with a few vector stores, no `memset` call.
-pub(crate) const BLOCK_LEN: usize = 128;
+pub const BLOCK_LEN: usize = 128;
 
 /// `KEEP_LOW_BYTES[n]`: a little-endian word mask keeping its lowest `n` bytes.
-pub(crate) const KEEP_LOW_BYTES: [u64; 9] = [
+pub const KEEP_LOW_BYTES: [u64; 9] = [
     0,
     0xff,
     0xffff,
@@ -283,7 +313,7 @@ pub(crate) const KEEP_LOW_BYTES: [u64; 9] = [
 
 /// Most bytes [`Block::prefix`] copies: a block this long or shorter can start others (a
 /// `/tf` stamp and a frame_id of up to 11 bytes, e.g. `world`).
-pub(crate) const PREFIX_LEN: usize = 24;
+pub const PREFIX_LEN: usize = 24;
 
 /// Up to [`BLOCK_LEN`] zeroed bytes that CDR fields are written into with plain stores: for
 /// the elements of a sequence (a frame's bodies, `/tf`'s transforms), where a `Vec` write per
@@ -291,10 +321,11 @@ pub(crate) const PREFIX_LEN: usize = 24;
 /// alignment counted from where the block sits in the message; it starts zeroed, so padding
 /// is a skip.
 ///
-/// A write past [`BLOCK_LEN`] panics: the callers write fixed-size fields only (names of at
-/// most 32 bytes), well within it.
+/// A write past [`BLOCK_LEN`] panics: the callers write bounded fields only, whose largest
+/// size they know fits (the derived encoders check [`Field::MAX_CDR`](crate::Field::MAX_CDR)
+/// at compile time).
 #[derive(Debug)]
-pub(crate) struct Block<'a> {
+pub struct Block<'a> {
     bytes: &'a mut [u8; BLOCK_LEN],
     len: usize,
     /// Offset (after the header) of the block's first byte in the message.
@@ -305,7 +336,7 @@ impl<'a> Block<'a> {
     /// An empty block over `bytes` (zeroed), whose first byte sits at `offset` (after the
     /// header) in the message: [`CdrWriter::block`], or a prefix built on its own.
     #[inline(always)]
-    pub(crate) fn over(bytes: &'a mut [u8; BLOCK_LEN], offset: usize) -> Block<'a> {
+    pub fn over(bytes: &'a mut [u8; BLOCK_LEN], offset: usize) -> Block<'a> {
         Block {
             bytes,
             len: 0,
@@ -315,27 +346,33 @@ impl<'a> Block<'a> {
 
     /// Bytes written.
     #[inline(always)]
-    pub(crate) fn len(&self) -> usize {
+    pub fn len(&self) -> usize {
         self.len
+    }
+
+    /// Nothing written yet.
+    #[inline(always)]
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
     }
 
     /// Skips padding (already zero) so the next byte is aligned to `size` (1, 2, 4 or 8) in
     /// the message.
     #[inline(always)]
-    pub(crate) fn align(&mut self, size: usize) {
+    pub fn align(&mut self, size: usize) {
         self.len += (self.offset + self.len).wrapping_neg() & (size - 1);
     }
 
     /// An `int32`, aligned to 4.
     #[inline(always)]
-    pub(crate) fn i32(&mut self, value: i32) {
+    pub fn i32(&mut self, value: i32) {
         self.put_aligned(value.to_le_bytes());
     }
 
     /// A `string` of any length; returns false (and writes nothing) when it does not fit in
     /// the first [`PREFIX_LEN`] bytes of the block.
     #[inline]
-    pub(crate) fn string_in_prefix(&mut self, text: &str) -> bool {
+    pub fn string_in_prefix(&mut self, text: &str) -> bool {
         let bytes = text.as_bytes();
         let start = self.len + ((self.offset + self.len).wrapping_neg() & 3);
         let Some(dst) = self.bytes.get_mut(start + 4..start + 4 + bytes.len()) else {
@@ -355,7 +392,7 @@ impl<'a> Block<'a> {
     /// Copies `prefix` (at most [`PREFIX_LEN`] bytes, built for an offset with the same
     /// alignment as this one) to the start of this block, in one fixed-size copy.
     #[inline(always)]
-    pub(crate) fn prefix(&mut self, prefix: &Block<'_>) {
+    pub fn prefix(&mut self, prefix: &Block<'_>) {
         debug_assert!(self.len == 0 && prefix.len <= PREFIX_LEN);
         // Past its length, `prefix` holds zeros, so the copy leaves clean padding.
         self.bytes[..PREFIX_LEN].copy_from_slice(&prefix.bytes[..PREFIX_LEN]);
@@ -372,14 +409,14 @@ impl<'a> Block<'a> {
 
     /// A `uint32`, aligned to 4.
     #[inline(always)]
-    pub(crate) fn u32(&mut self, value: u32) {
+    pub fn u32(&mut self, value: u32) {
         self.put_aligned(value.to_le_bytes());
     }
 
     /// A `string` of a fixed-size text field whose first `len` bytes are its text, already
     /// checked to be UTF-8 (the length, the bytes, the NUL).
     #[inline(always)]
-    pub(crate) fn fixed_text<const N: usize>(&mut self, field: &[u8; N], len: usize) {
+    pub fn fixed_text<const N: usize>(&mut self, field: &[u8; N], len: usize) {
         let len = len.min(N);
         self.u32(len as u32 + 1);
         // The whole field in one fixed-size pass, zeros from `len` on: the NUL, and clean
@@ -408,15 +445,34 @@ impl<'a> Block<'a> {
 
     /// `float64` values, aligned once to 8.
     #[inline(always)]
-    pub(crate) fn f64_array<const N: usize>(&mut self, values: &[f64; N]) {
-        self.align(8);
-        for (dst, v) in self.bytes[self.len..self.len + 8 * N]
-            .chunks_exact_mut(8)
+    pub fn f64_array<const N: usize>(&mut self, values: &[f64; N]) {
+        self.scalars(values);
+    }
+
+    /// A primitive of any [`Scalar`] type, aligned to its size.
+    #[inline(always)]
+    pub fn scalar<T: Scalar>(&mut self, value: T) {
+        self.align(T::SIZE);
+        value.put_le(&mut self.bytes[self.len..self.len + T::SIZE]);
+        self.len += T::SIZE;
+    }
+
+    /// Primitives of one [`Scalar`] type, aligned once (they follow each other with no
+    /// padding).
+    #[inline(always)]
+    pub fn scalars<T: Scalar>(&mut self, values: &[T]) {
+        if values.is_empty() {
+            return;
+        }
+        self.align(T::SIZE);
+        let end = self.len + T::SIZE * values.len();
+        for (dst, v) in self.bytes[self.len..end]
+            .chunks_exact_mut(T::SIZE)
             .zip(values)
         {
-            dst.copy_from_slice(&v.to_le_bytes());
+            v.put_le(dst);
         }
-        self.len += 8 * N;
+        self.len = end;
     }
 }
 
@@ -498,9 +554,19 @@ impl<'a> CdrReader<'a> {
         Ok(self.take::<1>(1, "uint8")?[0])
     }
 
+    /// An `int8`.
+    pub fn i8(&mut self) -> Result<i8, CdrError> {
+        self.take(1, "int8").map(i8::from_le_bytes)
+    }
+
     /// A `uint16`.
     pub fn u16(&mut self) -> Result<u16, CdrError> {
         self.take(2, "uint16").map(u16::from_le_bytes)
+    }
+
+    /// An `int16`.
+    pub fn i16(&mut self) -> Result<i16, CdrError> {
+        self.take(2, "int16").map(i16::from_le_bytes)
     }
 
     /// A `uint32`.
