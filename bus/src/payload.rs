@@ -3,10 +3,19 @@
 //! Every payload carries `seq` (per publisher, starting at 0, no gaps) and
 //! CLOCK_MONOTONIC nanosecond stamps (see [`crate::clock`]). Enumerations are
 //! stored as `u32` codes so a reader can never observe an invalid enum value
-//! in shared memory; the typed views ([`DriveMode`], [`TrialEventKind`]) are
+//! in shared memory; the typed views ([`DriveMode`], [`TrialEventKind`], [`Origin`]) are
 //! obtained with `TryFrom`.
+//!
+//! Each struct here is the one description of its message: `#[derive(Message)]` makes its
+//! ROS 2 type (`onav_msgs/msg/...`), its `ros2msg` schema text (the field lines from the
+//! fields, the comments from these doc comments) and its CDR encoding both ways, and
+//! `#[derive(MsgEnum)]` the codes' `TryFrom`, `as_str` and schema constants (see `onav_msg`).
+//! A field added here is logged, read back and shown by Foxglove with no other edit.
 
 use iceoryx2::prelude::ZeroCopySend;
+use onav_msg::{Message, MsgEnum};
+
+pub use onav_msg::UnknownCode;
 
 /// Most bodies one mocap frame can carry.
 pub const MAX_BODIES: usize = 32;
@@ -14,18 +23,6 @@ pub const MAX_BODIES: usize = 32;
 pub const BODY_NAME_LEN: usize = 32;
 /// Bytes of a trial event's reason text, NUL padded.
 pub const REASON_LEN: usize = 64;
-
-/// A fixed-size NUL-padded name, as stored in shared memory.
-fn write_fixed<const N: usize>(dst: &mut [u8; N], text: &str) {
-    *dst = [0u8; N];
-    let bytes = text.as_bytes();
-    // Truncate on a char boundary so the stored text stays valid UTF-8.
-    let mut len = bytes.len().min(N);
-    while len > 0 && !text.is_char_boundary(len) {
-        len -= 1;
-    }
-    dst[..len].copy_from_slice(&bytes[..len]);
-}
 
 /// The text of a fixed-size NUL-padded name (up to the first NUL; invalid UTF-8 yields "").
 fn read_fixed(src: &[u8]) -> &str {
@@ -35,14 +32,20 @@ fn read_fixed(src: &[u8]) -> &str {
 
 /// One tracked rigid body of a mocap frame.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
 #[type_name("onav::Body")]
+#[msg(
+    name = "onav_msgs/msg/Body",
+    constant = Body::TRACKED,
+    constant = Body::OCCLUDED
+)]
 pub struct Body {
     /// Body id: the index in the configured body list, or the source's id.
     pub id: u32,
-    /// [`Body::TRACKED`] and/or [`Body::OCCLUDED`].
+    /// `TRACKED` and/or `OCCLUDED` ([`Body::TRACKED`], [`Body::OCCLUDED`]).
     pub flags: u32,
-    /// Body name, NUL padded.
+    /// Body name (at most [`BODY_NAME_LEN`] bytes; NUL padded in shared memory).
+    #[msg(string)]
     pub name: [u8; BODY_NAME_LEN],
     /// Position in the lab frame, metres.
     pub pos: [f64; 3],
@@ -85,7 +88,7 @@ impl Body {
 
     /// Sets the body's name (truncated to [`BODY_NAME_LEN`] bytes).
     pub fn set_name(&mut self, name: &str) {
-        write_fixed(&mut self.name, name);
+        onav_msg::text::store(&mut self.name, name);
     }
 
     /// The pose is valid: tracked, and every number finite.
@@ -104,8 +107,9 @@ impl Default for Body {
 
 /// One motion-capture frame: every body the source reports at one instant.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
 #[type_name("onav::MocapFrame")]
+#[msg(name = "onav_msgs/msg/MocapFrame")]
 pub struct MocapFrame {
     /// Publisher sequence number (no gaps).
     pub seq: u64,
@@ -117,11 +121,13 @@ pub struct MocapFrame {
     pub receive_time_ns: u64,
     /// CLOCK_MONOTONIC just before the frame was sent on the bus, ns.
     pub publish_time_ns: u64,
-    /// How many entries of `bodies` are in use.
+    /// How many entries of `bodies` are in use (the length of `bodies` in CDR).
     pub body_count: u32,
     /// Reserved, zero.
     pub reserved: u32,
-    /// The bodies; entries at and after `body_count` are [`Body::EMPTY`].
+    /// The bodies in use (in shared memory, entries at and after `body_count` are
+    /// [`Body::EMPTY`]).
+    #[msg(sequence(len = body_count))]
     pub bodies: [Body; MAX_BODIES],
 }
 
@@ -175,7 +181,8 @@ impl Default for MocapFrame {
 
 /// What the loop is doing with the robot, as carried in [`DriveCommand::mode`] and [`NavState::mode`].
 #[repr(u32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "MODE_")]
 pub enum DriveMode {
     /// Navigating: the command is the law's.
     Run = 0,
@@ -187,40 +194,11 @@ pub enum DriveMode {
     Arrived = 3,
 }
 
-impl DriveMode {
-    /// The lower-case name used in logs and reports.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            DriveMode::Run => "run",
-            DriveMode::Hold => "hold",
-            DriveMode::Failsafe => "failsafe",
-            DriveMode::Arrived => "arrived",
-        }
-    }
-}
-
-/// A `u32` code that names no variant of the enum it was read as.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown code {0}")]
-pub struct UnknownCode(pub u32);
-
-impl TryFrom<u32> for DriveMode {
-    type Error = UnknownCode;
-    fn try_from(code: u32) -> Result<Self, UnknownCode> {
-        Ok(match code {
-            0 => DriveMode::Run,
-            1 => DriveMode::Hold,
-            2 => DriveMode::Failsafe,
-            3 => DriveMode::Arrived,
-            other => return Err(UnknownCode(other)),
-        })
-    }
-}
-
 /// The velocity command for the robot, once per loop tick.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
 #[type_name("onav::DriveCommand")]
+#[msg(name = "onav_msgs/msg/DriveCommand", constants = DriveMode)]
 pub struct DriveCommand {
     /// Publisher sequence number (no gaps).
     pub seq: u64,
@@ -232,7 +210,7 @@ pub struct DriveCommand {
     pub v: f64,
     /// Turn rate, rad/s, counter-clockwise positive (already clamped).
     pub omega: f64,
-    /// A [`DriveMode`] code.
+    /// A [`DriveMode`] code, one of `MODE_*`.
     pub mode: u32,
     /// Reserved, zero.
     pub reserved: u32,
@@ -275,8 +253,13 @@ pub const NO_FOCAL: i64 = -1;
 
 /// The law's state and the geometry it used, once per loop tick.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
 #[type_name("onav::NavState")]
+#[msg(
+    name = "onav_msgs/msg/NavState",
+    constants = DriveMode,
+    constant = NO_FOCAL
+)]
 pub struct NavState {
     /// Publisher sequence number (no gaps).
     pub seq: u64,
@@ -304,7 +287,7 @@ pub struct NavState {
     pub robot_y: f64,
     /// Robot heading used, rad.
     pub robot_theta: f64,
-    /// A [`DriveMode`] code.
+    /// A [`DriveMode`] code, one of `MODE_*`.
     pub mode: u32,
     /// How many humans were candidates (in range, in view, approaching).
     pub candidates: u32,
@@ -334,8 +317,9 @@ impl Default for NavState {
 
 /// When each phase of one loop tick happened (CLOCK_MONOTONIC ns).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Message)]
 #[type_name("onav::TickTiming")]
+#[msg(name = "onav_msgs/msg/TickTiming")]
 pub struct TickTiming {
     /// Publisher sequence number (no gaps).
     pub seq: u64,
@@ -361,7 +345,8 @@ pub struct TickTiming {
 
 /// The kind of a [`TrialEvent`].
 #[repr(u32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "KIND_")]
 pub enum TrialEventKind {
     /// The trial started.
     Start = 0,
@@ -377,38 +362,10 @@ pub enum TrialEventKind {
     Note = 5,
 }
 
-impl TrialEventKind {
-    /// The snake_case name used in logs and reports.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TrialEventKind::Start => "start",
-            TrialEventKind::GoalReached => "goal_reached",
-            TrialEventKind::FailsafeEntered => "failsafe_entered",
-            TrialEventKind::FailsafeLeft => "failsafe_left",
-            TrialEventKind::Stop => "stop",
-            TrialEventKind::Note => "note",
-        }
-    }
-}
-
-impl TryFrom<u32> for TrialEventKind {
-    type Error = UnknownCode;
-    fn try_from(code: u32) -> Result<Self, UnknownCode> {
-        Ok(match code {
-            0 => TrialEventKind::Start,
-            1 => TrialEventKind::GoalReached,
-            2 => TrialEventKind::FailsafeEntered,
-            3 => TrialEventKind::FailsafeLeft,
-            4 => TrialEventKind::Stop,
-            5 => TrialEventKind::Note,
-            other => return Err(UnknownCode(other)),
-        })
-    }
-}
-
 /// Which process published a [`TrialEvent`].
 #[repr(u32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "ORIGIN_")]
 pub enum Origin {
     /// The control loop.
     Loop = 0,
@@ -428,20 +385,26 @@ pub enum Origin {
 
 /// A change in the trial: start, goal, failsafe in/out, stop, with a reason.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
 #[type_name("onav::TrialEvent")]
+#[msg(
+    name = "onav_msgs/msg/TrialEvent",
+    constants = TrialEventKind,
+    constants = Origin
+)]
 pub struct TrialEvent {
-    /// Publisher sequence number (no gaps).
+    /// Publisher sequence number (no gaps, per publishing process).
     pub seq: u64,
     /// CLOCK_MONOTONIC at publish, ns.
     pub stamp_ns: u64,
     /// Loop tick at the event (0 outside the loop).
     pub tick: u64,
-    /// A [`TrialEventKind`] code.
+    /// A [`TrialEventKind`] code, one of `KIND_*`.
     pub kind: u32,
-    /// An [`Origin`] code.
+    /// An [`Origin`] code, one of `ORIGIN_*`: which process published the event.
     pub origin: u32,
-    /// Why, NUL padded.
+    /// Why (at most [`REASON_LEN`] bytes; NUL padded in shared memory).
+    #[msg(string)]
     pub reason: [u8; REASON_LEN],
 }
 
@@ -456,7 +419,7 @@ impl TrialEvent {
             origin: origin as u32,
             reason: [0; REASON_LEN],
         };
-        write_fixed(&mut event.reason, reason);
+        onav_msg::text::store(&mut event.reason, reason);
         event
     }
 

@@ -1,5 +1,5 @@
-//! The logged channels: their topics, `ros2msg` schemas and the CDR encoding of every bus
-//! payload, both ways.
+//! The logged channels: their topics and `ros2msg` schemas, and the CDR of every bus payload,
+//! both ways.
 //!
 //! | topic | schema | from |
 //! |---|---|---|
@@ -11,11 +11,18 @@
 //! | `/cmd_vel` | `geometry_msgs/msg/Twist` | [`DriveCommand`]: linear.x = v, angular.z = omega |
 //! | `/tf` | `tf2_msgs/msg/TFMessage` | [`MocapFrame`]: one transform per tracked body |
 //!
-//! The `onav_msgs` definitions carry every field of the bus payload, in the payload's order, so
-//! [`Logged::decode_cdr`] gives back the payload bit for bit (f64s included). Two details:
-//! a body's name and an event's reason are CDR strings (the text up to the first NUL of the
-//! fixed-size field), and a frame's bodies are a sequence of exactly `body_count` elements
-//! (the unused slots of the payload are [`onav_bus::Body::EMPTY`], and decode restores them so).
+//! The `onav_msgs` types are the bus payloads themselves: each payload's
+//! `#[derive(onav_msg::Message)]` (in `onav_bus`) is its one description, so its schema text
+//! ([`Channel::schema_text`]), its type name and its CDR ([`Logged::encode_cdr`],
+//! [`Logged::decode_cdr`]) carry every field of the payload in the payload's order, and
+//! decode gives back the payload bit for bit (f64s included). Two details: a body's name and
+//! an event's reason are CDR strings (the text up to the first NUL of the fixed-size field),
+//! and a frame's bodies are a sequence of exactly `body_count` elements (the unused slots of
+//! the payload are [`onav_bus::Body::EMPTY`], and decode restores them so).
+//!
+//! `/cmd_vel` and `/tf` are ROS's own types, written here with ROS's own definition texts;
+//! `/tf`, one transform per tracked body of a frame, has its own encoder, tuned for the
+//! logger's hot path.
 //!
 //! Schema texts follow the ROS 2 concatenated form that `mcap-ros2-support`, Foxglove and
 //! rosbag2 read: the top-level definition, then each dependency after a line of 80 `=` and a
@@ -31,10 +38,13 @@
 //! ```
 
 use onav_bus::{
-    Body, DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent, BODY_NAME_LEN, MAX_BODIES,
-    REASON_LEN,
+    Body, DriveCommand, MocapFrame, NavState, Payload, TickTiming, TrialEvent, BODY_NAME_LEN,
 };
-use onav_msg::cdr::{Block, CdrError, CdrReader, CdrWriter, BLOCK_LEN, KEEP_LOW_BYTES, PREFIX_LEN};
+use onav_msg::cdr::{Block, CdrReader, CdrWriter, BLOCK_LEN, PREFIX_LEN};
+use onav_msg::text::text_len;
+use onav_msg::Message;
+
+pub use onav_msg::DecodeError;
 
 /// MCAP schema encoding of every channel.
 pub const SCHEMA_ENCODING: &str = "ros2msg";
@@ -57,7 +67,7 @@ macro_rules! vector3 {
     };
 }
 
-/// `geometry_msgs/msg/Twist` with its dependency.
+/// `geometry_msgs/msg/Twist` with its dependency (ROS's own text).
 pub const TWIST_SCHEMA: &str = concat!(
     "# This expresses velocity in free space broken into its linear and angular parts.\n\n",
     "Vector3  linear\nVector3  angular\n",
@@ -66,7 +76,7 @@ pub const TWIST_SCHEMA: &str = concat!(
     vector3!(),
 );
 
-/// `tf2_msgs/msg/TFMessage` with its dependencies.
+/// `tf2_msgs/msg/TFMessage` with its dependencies (ROS's own text).
 pub const TF_MESSAGE_SCHEMA: &str = concat!(
     "geometry_msgs/TransformStamped[] transforms\n",
     sep!(),
@@ -98,174 +108,6 @@ pub const TF_MESSAGE_SCHEMA: &str = concat!(
     "MSG: geometry_msgs/Quaternion\n",
     "# This represents an orientation in free space in quaternion form.\n\n",
     "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
-);
-
-/// The `onav_msgs/msg/Body` definition, the element of [`MOCAP_FRAME_SCHEMA`]'s `bodies`.
-macro_rules! body_definition {
-    () => {
-        concat!(
-            "# One tracked rigid body of a mocap frame.\n\n",
-            "uint32 TRACKED=1\n",
-            "uint32 OCCLUDED=2\n\n",
-            "# Body id: the index in the configured body list, or the source's id.\n",
-            "uint32 id\n",
-            "# TRACKED and/or OCCLUDED.\n",
-            "uint32 flags\n",
-            "# Body name (at most 32 bytes).\n",
-            "string name\n",
-            "# Position in the lab frame, metres.\n",
-            "float64[3] pos\n",
-            "# Orientation as a unit quaternion, [w, x, y, z].\n",
-            "float64[4] quat\n",
-        )
-    };
-}
-
-/// `onav_msgs/msg/MocapFrame` with `onav_msgs/msg/Body`.
-pub const MOCAP_FRAME_SCHEMA: &str = concat!(
-    "# One motion-capture frame: every body the source reports at one instant.\n",
-    "# Stamps are CLOCK_MONOTONIC nanoseconds unless noted.\n\n",
-    "# Publisher sequence number (no gaps).\n",
-    "uint64 seq\n",
-    "# The source's own frame number (Vicon frame counter, VRPN sequence, sim tick).\n",
-    "uint64 frame_number\n",
-    "# The source's time stamp of the frame, ns (source clock; 0 if unknown).\n",
-    "uint64 source_time_ns\n",
-    "# When ingest received the frame (socket read).\n",
-    "uint64 receive_time_ns\n",
-    "# Just before the frame was sent on the bus.\n",
-    "uint64 publish_time_ns\n",
-    "# How many bodies are in use (the length of bodies).\n",
-    "uint32 body_count\n",
-    "# Reserved, zero.\n",
-    "uint32 reserved\n",
-    "# The bodies in use.\n",
-    "Body[] bodies\n",
-    sep!(),
-    "MSG: onav_msgs/Body\n",
-    body_definition!(),
-);
-
-/// `onav_msgs/msg/DriveCommand`.
-pub const DRIVE_COMMAND_SCHEMA: &str = concat!(
-    "# The velocity command for the robot, once per loop tick.\n\n",
-    "uint32 MODE_RUN=0\n",
-    "uint32 MODE_HOLD=1\n",
-    "uint32 MODE_FAILSAFE=2\n",
-    "uint32 MODE_ARRIVED=3\n\n",
-    "# Publisher sequence number (no gaps).\n",
-    "uint64 seq\n",
-    "# Loop tick this command belongs to.\n",
-    "uint64 tick\n",
-    "# CLOCK_MONOTONIC at publish, ns.\n",
-    "uint64 stamp_ns\n",
-    "# Forward speed, m/s (clamped to the platform's limits).\n",
-    "float64 v\n",
-    "# Turn rate, rad/s, counter-clockwise positive (clamped).\n",
-    "float64 omega\n",
-    "# One of MODE_*.\n",
-    "uint32 mode\n",
-    "# Reserved, zero.\n",
-    "uint32 reserved\n",
-    "# frame_number of the mocap frame the command was computed from (0 if none).\n",
-    "uint64 input_frame_number\n",
-    "# seq of the mocap frame the command was computed from (2^64-1 if none).\n",
-    "uint64 input_seq\n",
-);
-
-/// `onav_msgs/msg/NavState`.
-pub const NAV_STATE_SCHEMA: &str = concat!(
-    "# The law's state and the geometry it used, once per loop tick.\n\n",
-    "uint32 MODE_RUN=0\n",
-    "uint32 MODE_HOLD=1\n",
-    "uint32 MODE_FAILSAFE=2\n",
-    "uint32 MODE_ARRIVED=3\n",
-    "int64 NO_FOCAL=-1\n\n",
-    "# Publisher sequence number (no gaps).\n",
-    "uint64 seq\n",
-    "# Loop tick.\n",
-    "uint64 tick\n",
-    "# CLOCK_MONOTONIC at publish, ns.\n",
-    "uint64 stamp_ns\n",
-    "# Opinion z (> 0: pass left, < 0: pass right).\n",
-    "float64 z\n",
-    "# Attention u.\n",
-    "float64 u\n",
-    "# Body id of the focal human, or NO_FOCAL.\n",
-    "int64 focal_id\n",
-    "# Focal human's heading relative to the human-to-robot line, rad.\n",
-    "float64 eta_h\n",
-    "# Distance robot to focal human, m.\n",
-    "float64 chi\n",
-    "# cos(eta_h).\n",
-    "float64 kappa\n",
-    "# Bearing to the goal relative to the robot's heading, rad.\n",
-    "float64 phi\n",
-    "# Robot position x used, m.\n",
-    "float64 robot_x\n",
-    "# Robot position y used, m.\n",
-    "float64 robot_y\n",
-    "# Robot heading used, rad.\n",
-    "float64 robot_theta\n",
-    "# One of MODE_*.\n",
-    "uint32 mode\n",
-    "# How many humans were candidates (in range, in view, approaching).\n",
-    "uint32 candidates\n",
-);
-
-/// `onav_msgs/msg/TickTiming`.
-pub const TICK_TIMING_SCHEMA: &str = concat!(
-    "# When each phase of one loop tick happened (CLOCK_MONOTONIC ns).\n\n",
-    "# Publisher sequence number (no gaps).\n",
-    "uint64 seq\n",
-    "# Loop tick.\n",
-    "uint64 tick\n",
-    "# The absolute deadline the loop slept until.\n",
-    "uint64 deadline_ns\n",
-    "# When the loop woke (wake - deadline = lateness).\n",
-    "uint64 wake_ns\n",
-    "# When the loop took the input frame off the bus.\n",
-    "uint64 input_received_ns\n",
-    "# publish_time_ns of the input frame used (0 if none).\n",
-    "uint64 input_published_ns\n",
-    "# When the law's step returned.\n",
-    "uint64 compute_done_ns\n",
-    "# When the DriveCommand was sent.\n",
-    "uint64 publish_ns\n",
-    "# Missed deadlines since the loop started.\n",
-    "uint64 overruns\n",
-    "# Mocap frames lost by the loop's subscriber (seq gaps) since start.\n",
-    "uint64 input_gaps\n",
-);
-
-/// `onav_msgs/msg/TrialEvent`.
-pub const TRIAL_EVENT_SCHEMA: &str = concat!(
-    "# A change in the trial: start, goal, failsafe in/out, stop, with a reason.\n\n",
-    "uint32 KIND_START=0\n",
-    "uint32 KIND_GOAL_REACHED=1\n",
-    "uint32 KIND_FAILSAFE_ENTERED=2\n",
-    "uint32 KIND_FAILSAFE_LEFT=3\n",
-    "uint32 KIND_STOP=4\n",
-    "uint32 KIND_NOTE=5\n",
-    "uint32 ORIGIN_LOOP=0\n",
-    "uint32 ORIGIN_INGEST=1\n",
-    "uint32 ORIGIN_SIM=2\n",
-    "uint32 ORIGIN_LOGGER=3\n",
-    "uint32 ORIGIN_LAUNCHER=4\n",
-    "uint32 ORIGIN_REPLAY=5\n",
-    "uint32 ORIGIN_DRIVE=6\n\n",
-    "# Publisher sequence number (no gaps, per publishing process).\n",
-    "uint64 seq\n",
-    "# CLOCK_MONOTONIC at publish, ns.\n",
-    "uint64 stamp_ns\n",
-    "# Loop tick at the event (0 outside the loop).\n",
-    "uint64 tick\n",
-    "# One of KIND_*.\n",
-    "uint32 kind\n",
-    "# One of ORIGIN_*: which process published the event.\n",
-    "uint32 origin\n",
-    "# Why (at most 64 bytes).\n",
-    "string reason\n",
 );
 
 /// One logged channel of an onav MCAP file.
@@ -325,11 +167,11 @@ impl Channel {
     /// The ROS 2 type name, the MCAP schema name.
     pub fn schema_name(self) -> &'static str {
         match self {
-            Channel::MocapFrames => "onav_msgs/msg/MocapFrame",
-            Channel::RobotCmd => "onav_msgs/msg/DriveCommand",
-            Channel::ControlState => "onav_msgs/msg/NavState",
-            Channel::ControlTiming => "onav_msgs/msg/TickTiming",
-            Channel::TrialEvents => "onav_msgs/msg/TrialEvent",
+            Channel::MocapFrames => MocapFrame::TYPE_NAME,
+            Channel::RobotCmd => DriveCommand::TYPE_NAME,
+            Channel::ControlState => NavState::TYPE_NAME,
+            Channel::ControlTiming => TickTiming::TYPE_NAME,
+            Channel::TrialEvents => TrialEvent::TYPE_NAME,
             Channel::CmdVel => "geometry_msgs/msg/Twist",
             Channel::Tf => "tf2_msgs/msg/TFMessage",
         }
@@ -338,374 +180,82 @@ impl Channel {
     /// The full `ros2msg` definition, dependencies concatenated.
     pub fn schema_text(self) -> &'static str {
         match self {
-            Channel::MocapFrames => MOCAP_FRAME_SCHEMA,
-            Channel::RobotCmd => DRIVE_COMMAND_SCHEMA,
-            Channel::ControlState => NAV_STATE_SCHEMA,
-            Channel::ControlTiming => TICK_TIMING_SCHEMA,
-            Channel::TrialEvents => TRIAL_EVENT_SCHEMA,
+            Channel::MocapFrames => MocapFrame::SCHEMA_TEXT,
+            Channel::RobotCmd => DriveCommand::SCHEMA_TEXT,
+            Channel::ControlState => NavState::SCHEMA_TEXT,
+            Channel::ControlTiming => TickTiming::SCHEMA_TEXT,
+            Channel::TrialEvents => TrialEvent::SCHEMA_TEXT,
             Channel::CmdVel => TWIST_SCHEMA,
             Channel::Tf => TF_MESSAGE_SCHEMA,
         }
     }
 }
 
-/// Why a logged message could not be decoded into its payload.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum DecodeError {
-    /// The CDR itself is malformed or too short.
-    #[error("{schema}: {source}")]
-    Cdr {
-        /// The schema being decoded.
-        schema: &'static str,
-        /// What was wrong.
-        source: CdrError,
-    },
-    /// A mocap frame's `body_count` disagrees with its bodies, or exceeds [`MAX_BODIES`].
-    #[error("onav_msgs/msg/MocapFrame: body_count {body_count} with {bodies} bodies (at most {max})", max = MAX_BODIES)]
-    BodyCount {
-        /// The `body_count` field.
-        body_count: u32,
-        /// The length of the `bodies` sequence.
-        bodies: u32,
-    },
-    /// The topic is not one of [`Channel::ALL`].
-    #[error("topic {0:?} is not an onav channel")]
-    UnknownTopic(String),
-}
-
-/// Wraps a [`CdrError`] with the schema name.
-fn cdr(schema: &'static str) -> impl Fn(CdrError) -> DecodeError {
-    move |source| DecodeError::Cdr { schema, source }
-}
-
-/// A bus payload that is logged on its own channel, encoded to and decoded from CDR.
-pub trait Logged: Copy + Sized + 'static {
+/// A bus payload that is logged on its own channel: its CDR is its [`Message`] encoding, its
+/// MCAP sequence and time its [`Payload`] seq and stamp.
+pub trait Logged: Message + Payload {
     /// The channel it is logged on.
     const CHANNEL: Channel;
+
     /// Writes the CDR message into `buf` (cleared first; reuse it to avoid allocating).
-    fn encode_cdr(&self, buf: &mut Vec<u8>);
+    #[inline]
+    fn encode_cdr(&self, buf: &mut Vec<u8>) {
+        self.encode(buf);
+    }
+
     /// Reads a CDR message back into the payload, bit for bit.
-    fn decode_cdr(data: &[u8]) -> Result<Self, DecodeError>;
+    #[inline]
+    fn decode_cdr(data: &[u8]) -> Result<Self, DecodeError> {
+        Self::decode(data)
+    }
+
     /// The publisher's sequence number (the MCAP message sequence, truncated to u32).
-    fn log_seq(&self) -> u64;
-    /// The publish stamp, CLOCK_MONOTONIC ns (the MCAP log time and publish time).
-    fn log_time_ns(&self) -> u64;
+    #[inline]
+    fn log_seq(&self) -> u64 {
+        self.seq()
+    }
+
+    /// The publish stamp, CLOCK_MONOTONIC ns (the MCAP log time and publish time); for
+    /// [`TickTiming`], `publish_ns`, the moment the tick's DriveCommand was sent.
+    #[inline]
+    fn log_time_ns(&self) -> u64 {
+        self.stamp_ns()
+    }
+
     /// Who published it, for per-publisher gap counting (0 when there is one publisher).
     fn publisher_key(&self) -> u32 {
         0
     }
 }
 
-/// Writes a fixed-size NUL-padded text field as a CDR string (up to the first NUL; text that
-/// is not UTF-8 is cut at its last valid character).
-#[inline]
-fn write_fixed_text(w: &mut CdrWriter<'_>, field: &[u8]) {
-    w.text(&field[..fixed_text_len(field)]);
-}
-
-/// The length of a fixed-size NUL-padded field's text: its bytes up to the first NUL, cut to
-/// their longest valid UTF-8 prefix. The field comes from shared memory, so it is checked
-/// here: one pass eight bytes at a time finds the NUL and whether the text is ASCII (the
-/// usual case); only other text goes through the full UTF-8 check.
-#[inline]
-fn fixed_text_len(field: &[u8]) -> usize {
-    const LOW: u64 = 0x0101_0101_0101_0101;
-    const HIGH: u64 = 0x8080_8080_8080_8080;
-    let mut words = field.chunks_exact(8);
-    let mut offset = 0;
-    // The high bits of the text's bytes so far: zero while it is ASCII.
-    let mut high = 0u64;
-    let mut end = None;
-    for chunk in &mut words {
-        let mut bytes = [0u8; 8];
-        bytes.copy_from_slice(chunk);
-        let w = u64::from_le_bytes(bytes);
-        // The high bit of each zero byte's lane; a lane above a zero byte may be set too, so
-        // only the lowest set lane counts, and it is exact.
-        let zero = w.wrapping_sub(LOW) & !w & HIGH;
-        if zero != 0 {
-            let n = (zero.trailing_zeros() / 8) as usize;
-            high |= w & KEEP_LOW_BYTES[n] & HIGH;
-            end = Some(offset + n);
-            break;
-        }
-        high |= w & HIGH;
-        offset += 8;
-    }
-    let end = end.unwrap_or_else(|| {
-        let rest = words.remainder();
-        let n = rest.iter().position(|&b| b == 0).unwrap_or(rest.len());
-        if !rest[..n].is_ascii() {
-            high |= HIGH;
-        }
-        offset + n
-    });
-    if high == 0 {
-        return end;
-    }
-    match core::str::from_utf8(&field[..end]) {
-        Ok(_) => end,
-        Err(e) => e.valid_up_to(),
-    }
-}
-
-/// Copies text into a fixed-size NUL-padded field, truncated on a char boundary.
-fn read_fixed_text<const N: usize>(text: &str) -> [u8; N] {
-    let mut out = [0u8; N];
-    let mut len = text.len().min(N);
-    while len > 0 && !text.is_char_boundary(len) {
-        len -= 1;
-    }
-    out[..len].copy_from_slice(&text.as_bytes()[..len]);
-    out
-}
-
-/// Smallest CDR size of one `onav_msgs/Body` (id, flags, empty string, 7 f64s).
-const MIN_BODY_CDR: usize = 4 + 4 + 5 + 56;
-/// Largest CDR size of one `onav_msgs/Body` (id, flags, a full name with its NUL, padding to
-/// 8, 7 f64s).
-const MAX_BODY_CDR: usize = 4 + 4 + 4 + BODY_NAME_LEN + 1 + 7 + 56;
-
 impl Logged for MocapFrame {
     const CHANNEL: Channel = Channel::MocapFrames;
-
-    fn encode_cdr(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.u64(self.seq);
-        w.u64(self.frame_number);
-        w.u64(self.source_time_ns);
-        w.u64(self.receive_time_ns);
-        w.u64(self.publish_time_ns);
-        let bodies = self.bodies();
-        w.reserve(52 + bodies.len() * MAX_BODY_CDR + BLOCK_LEN);
-        w.u32(self.body_count);
-        w.u32(self.reserved);
-        w.sequence_len(bodies.len() as u32);
-        for body in bodies {
-            // One body in one append: id, flags, name, then pos and quat (pos ends 8-aligned,
-            // so no padding between them).
-            w.block(|b| {
-                b.u32(body.id);
-                b.u32(body.flags);
-                b.fixed_text(&body.name, fixed_text_len(&body.name));
-                let ([x, y, z], [qw, qx, qy, qz]) = (body.pos, body.quat);
-                b.f64_array(&[x, y, z, qw, qx, qy, qz]);
-            });
-        }
-    }
-
-    fn decode_cdr(data: &[u8]) -> Result<Self, DecodeError> {
-        let e = cdr(Channel::MocapFrames.schema_name());
-        let mut r = CdrReader::new(data).map_err(&e)?;
-        let mut frame = MocapFrame::EMPTY;
-        frame.seq = r.u64().map_err(&e)?;
-        frame.frame_number = r.u64().map_err(&e)?;
-        frame.source_time_ns = r.u64().map_err(&e)?;
-        frame.receive_time_ns = r.u64().map_err(&e)?;
-        frame.publish_time_ns = r.u64().map_err(&e)?;
-        let body_count = r.u32().map_err(&e)?;
-        frame.reserved = r.u32().map_err(&e)?;
-        let bodies = r.sequence_len(MIN_BODY_CDR).map_err(&e)?;
-        if bodies != body_count || body_count as usize > MAX_BODIES {
-            return Err(DecodeError::BodyCount { body_count, bodies });
-        }
-        for slot in frame.bodies.iter_mut().take(bodies as usize) {
-            slot.id = r.u32().map_err(&e)?;
-            slot.flags = r.u32().map_err(&e)?;
-            slot.name = read_fixed_text::<BODY_NAME_LEN>(r.string().map_err(&e)?);
-            slot.pos = r.f64_array().map_err(&e)?;
-            slot.quat = r.f64_array().map_err(&e)?;
-        }
-        frame.body_count = body_count;
-        Ok(frame)
-    }
-
-    fn log_seq(&self) -> u64 {
-        self.seq
-    }
-
-    fn log_time_ns(&self) -> u64 {
-        self.publish_time_ns
-    }
 }
 
 impl Logged for DriveCommand {
     const CHANNEL: Channel = Channel::RobotCmd;
-
-    fn encode_cdr(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.u64(self.seq);
-        w.u64(self.tick);
-        w.u64(self.stamp_ns);
-        w.f64(self.v);
-        w.f64(self.omega);
-        w.u32(self.mode);
-        w.u32(self.reserved);
-        w.u64(self.input_frame_number);
-        w.u64(self.input_seq);
-    }
-
-    fn decode_cdr(data: &[u8]) -> Result<Self, DecodeError> {
-        let e = cdr(Channel::RobotCmd.schema_name());
-        let mut r = CdrReader::new(data).map_err(&e)?;
-        Ok(DriveCommand {
-            seq: r.u64().map_err(&e)?,
-            tick: r.u64().map_err(&e)?,
-            stamp_ns: r.u64().map_err(&e)?,
-            v: r.f64().map_err(&e)?,
-            omega: r.f64().map_err(&e)?,
-            mode: r.u32().map_err(&e)?,
-            reserved: r.u32().map_err(&e)?,
-            input_frame_number: r.u64().map_err(&e)?,
-            input_seq: r.u64().map_err(&e)?,
-        })
-    }
-
-    fn log_seq(&self) -> u64 {
-        self.seq
-    }
-
-    fn log_time_ns(&self) -> u64 {
-        self.stamp_ns
-    }
 }
 
 impl Logged for NavState {
     const CHANNEL: Channel = Channel::ControlState;
-
-    fn encode_cdr(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.u64(self.seq);
-        w.u64(self.tick);
-        w.u64(self.stamp_ns);
-        w.f64(self.z);
-        w.f64(self.u);
-        w.i64(self.focal_id);
-        w.f64(self.eta_h);
-        w.f64(self.chi);
-        w.f64(self.kappa);
-        w.f64(self.phi);
-        w.f64(self.robot_x);
-        w.f64(self.robot_y);
-        w.f64(self.robot_theta);
-        w.u32(self.mode);
-        w.u32(self.candidates);
-    }
-
-    fn decode_cdr(data: &[u8]) -> Result<Self, DecodeError> {
-        let e = cdr(Channel::ControlState.schema_name());
-        let mut r = CdrReader::new(data).map_err(&e)?;
-        Ok(NavState {
-            seq: r.u64().map_err(&e)?,
-            tick: r.u64().map_err(&e)?,
-            stamp_ns: r.u64().map_err(&e)?,
-            z: r.f64().map_err(&e)?,
-            u: r.f64().map_err(&e)?,
-            focal_id: r.i64().map_err(&e)?,
-            eta_h: r.f64().map_err(&e)?,
-            chi: r.f64().map_err(&e)?,
-            kappa: r.f64().map_err(&e)?,
-            phi: r.f64().map_err(&e)?,
-            robot_x: r.f64().map_err(&e)?,
-            robot_y: r.f64().map_err(&e)?,
-            robot_theta: r.f64().map_err(&e)?,
-            mode: r.u32().map_err(&e)?,
-            candidates: r.u32().map_err(&e)?,
-        })
-    }
-
-    fn log_seq(&self) -> u64 {
-        self.seq
-    }
-
-    fn log_time_ns(&self) -> u64 {
-        self.stamp_ns
-    }
 }
 
 impl Logged for TickTiming {
     const CHANNEL: Channel = Channel::ControlTiming;
-
-    fn encode_cdr(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.u64(self.seq);
-        w.u64(self.tick);
-        w.u64(self.deadline_ns);
-        w.u64(self.wake_ns);
-        w.u64(self.input_received_ns);
-        w.u64(self.input_published_ns);
-        w.u64(self.compute_done_ns);
-        w.u64(self.publish_ns);
-        w.u64(self.overruns);
-        w.u64(self.input_gaps);
-    }
-
-    fn decode_cdr(data: &[u8]) -> Result<Self, DecodeError> {
-        let e = cdr(Channel::ControlTiming.schema_name());
-        let mut r = CdrReader::new(data).map_err(&e)?;
-        Ok(TickTiming {
-            seq: r.u64().map_err(&e)?,
-            tick: r.u64().map_err(&e)?,
-            deadline_ns: r.u64().map_err(&e)?,
-            wake_ns: r.u64().map_err(&e)?,
-            input_received_ns: r.u64().map_err(&e)?,
-            input_published_ns: r.u64().map_err(&e)?,
-            compute_done_ns: r.u64().map_err(&e)?,
-            publish_ns: r.u64().map_err(&e)?,
-            overruns: r.u64().map_err(&e)?,
-            input_gaps: r.u64().map_err(&e)?,
-        })
-    }
-
-    fn log_seq(&self) -> u64 {
-        self.seq
-    }
-
-    /// TickTiming's publish stamp is `publish_ns`, the moment the tick's DriveCommand was sent.
-    fn log_time_ns(&self) -> u64 {
-        self.publish_ns
-    }
 }
 
 impl Logged for TrialEvent {
     const CHANNEL: Channel = Channel::TrialEvents;
-
-    fn encode_cdr(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.u64(self.seq);
-        w.u64(self.stamp_ns);
-        w.u64(self.tick);
-        w.u32(self.kind);
-        w.u32(self.origin);
-        write_fixed_text(&mut w, &self.reason);
-    }
-
-    fn decode_cdr(data: &[u8]) -> Result<Self, DecodeError> {
-        let e = cdr(Channel::TrialEvents.schema_name());
-        let mut r = CdrReader::new(data).map_err(&e)?;
-        Ok(TrialEvent {
-            seq: r.u64().map_err(&e)?,
-            stamp_ns: r.u64().map_err(&e)?,
-            tick: r.u64().map_err(&e)?,
-            kind: r.u32().map_err(&e)?,
-            origin: r.u32().map_err(&e)?,
-            reason: read_fixed_text::<REASON_LEN>(r.string().map_err(&e)?),
-        })
-    }
-
-    fn log_seq(&self) -> u64 {
-        self.seq
-    }
-
-    fn log_time_ns(&self) -> u64 {
-        self.stamp_ns
-    }
 
     /// Every process publishes events, each with its own seq: the origin tells them apart.
     fn publisher_key(&self) -> u32 {
         self.origin
     }
 }
+
+/// Largest CDR size of a `TransformStamped` after its frame_id: padding to 4, the child frame
+/// (a body name: length, at most [`BODY_NAME_LEN`] bytes, NUL), padding to 8, 7 f64s.
+const MAX_TRANSFORM_TAIL: usize = 3 + 4 + BODY_NAME_LEN + 1 + 7 + 56;
 
 /// A `geometry_msgs/msg/Twist`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -734,7 +284,7 @@ impl Twist {
 
     /// Reads a CDR `geometry_msgs/msg/Twist`.
     pub fn decode_cdr(data: &[u8]) -> Result<Twist, DecodeError> {
-        let e = cdr(Channel::CmdVel.schema_name());
+        let e = DecodeError::cdr(Channel::CmdVel.schema_name());
         let mut r = CdrReader::new(data).map_err(&e)?;
         Ok(Twist {
             linear: r.f64_array().map_err(&e)?,
@@ -759,7 +309,7 @@ pub fn encode_tf(frame: &MocapFrame, frame_id: &str, buf: &mut Vec<u8>) {
     let mut w = CdrWriter::new(buf);
     let bodies = frame.bodies();
     // Per transform: stamp 8, frame_id string, padding, child string, padding, 7 f64s.
-    w.reserve(4 + bodies.len() * (8 + 4 + frame_id.len() + 1 + 3 + MAX_BODY_CDR - 8) + BLOCK_LEN);
+    w.reserve(4 + bodies.len() * (8 + 4 + frame_id.len() + 1 + MAX_TRANSFORM_TAIL) + BLOCK_LEN);
     // One pass over the bodies: the count is filled in after them.
     let count = w.sequence_len_later();
     let (sec, nanosec) = ros_time(frame.publish_time_ns);
@@ -786,7 +336,7 @@ pub fn encode_tf(frame: &MocapFrame, frame_id: &str, buf: &mut Vec<u8>) {
             }
             // The child frame and the pose: translation, then rotation reordered to x, y,
             // z, w (all 8-aligned, no padding between).
-            b.fixed_text(&body.name, fixed_text_len(&body.name));
+            b.fixed_text(&body.name, text_len(&body.name));
             let ([x, y, z], [qw, qx, qy, qz]) = (body.pos, body.quat);
             b.f64_array(&[x, y, z, qx, qy, qz, qw]);
         });
@@ -821,7 +371,7 @@ pub struct Transform {
 
 /// Reads a CDR `tf2_msgs/msg/TFMessage` (allocates: for reading logs, not the hot path).
 pub fn decode_tf(data: &[u8]) -> Result<Vec<Transform>, DecodeError> {
-    let e = cdr(Channel::Tf.schema_name());
+    let e = DecodeError::cdr(Channel::Tf.schema_name());
     let mut r = CdrReader::new(data).map_err(&e)?;
     // Smallest TransformStamped: stamp 8, two empty strings 5 + 5 (+ padding), 7 f64s.
     let count = r.sequence_len(8 + 10 + 56).map_err(&e)?;
@@ -921,7 +471,7 @@ impl LoggedMessage {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use onav_bus::{Body, DriveMode, Origin, TrialEventKind};
+    use onav_bus::{DriveMode, Origin, TrialEventKind, MAX_BODIES, REASON_LEN};
 
     /// A frame with a few bodies and awkward floats.
     pub(crate) fn sample_frame(seq: u64) -> MocapFrame {
@@ -1065,12 +615,21 @@ pub(crate) mod tests {
         frame.encode_cdr(&mut buf);
         // body_count sits after five u64s: offset 4 + 40.
         buf[44..48].copy_from_slice(&2u32.to_le_bytes());
+        let err = MocapFrame::decode_cdr(&buf).unwrap_err();
         assert_eq!(
-            MocapFrame::decode_cdr(&buf),
-            Err(DecodeError::BodyCount {
-                body_count: 2,
-                bodies: 3
-            })
+            err,
+            DecodeError::SequenceLength {
+                schema: "onav_msgs/msg/MocapFrame",
+                field: "bodies",
+                count_field: "body_count",
+                count: 2,
+                len: 3,
+                capacity: MAX_BODIES,
+            }
+        );
+        assert_eq!(
+            err.to_string(),
+            "onav_msgs/msg/MocapFrame: body_count 2 with 3 bodies (at most 32)"
         );
         // Truncated anywhere: an error, never a panic.
         frame.encode_cdr(&mut buf);
@@ -1115,15 +674,45 @@ pub(crate) mod tests {
                 assert!(section.starts_with("MSG: "), "{channel:?}: {section}");
             }
         }
-        assert!(MOCAP_FRAME_SCHEMA.ends_with(body_definition!()));
+        assert!(Channel::MocapFrames
+            .schema_text()
+            .contains(concat!(sep!(), "MSG: onav_msgs/Body\n")));
         assert!(TWIST_SCHEMA.ends_with(vector3!()));
         assert!(TF_MESSAGE_SCHEMA.contains(vector3!()));
     }
 
-    /// The encoders as first written, field by field through [`CdrWriter`]'s public calls:
-    /// the reference the bulk encoders must match byte for byte.
+    /// The encoders and decoders as they were written by hand before the payloads derived
+    /// [`Message`] (field by field through [`CdrWriter`]'s public calls, and the bulk frame
+    /// encoder), with the schema texts of then: the reference the derived code must match
+    /// byte for byte.
     mod reference {
         use super::*;
+        use onav_bus::BODY_NAME_LEN;
+
+        /// Smallest CDR size of one `onav_msgs/Body` (id, flags, empty string, 7 f64s).
+        const MIN_BODY_CDR: usize = 4 + 4 + 5 + 56;
+        /// Largest CDR size of one `onav_msgs/Body`.
+        const MAX_BODY_CDR: usize = 4 + 4 + 4 + BODY_NAME_LEN + 1 + 7 + 56;
+
+        /// The text length of a NUL-padded field, the plain way.
+        pub(super) fn simple_text_len(field: &[u8]) -> usize {
+            let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());
+            match core::str::from_utf8(&field[..end]) {
+                Ok(_) => end,
+                Err(e) => e.valid_up_to(),
+            }
+        }
+
+        /// Copies text into a fixed-size NUL-padded field, truncated on a char boundary.
+        fn read_fixed_text<const N: usize>(text: &str) -> [u8; N] {
+            let mut out = [0u8; N];
+            let mut len = text.len().min(N);
+            while len > 0 && !text.is_char_boundary(len) {
+                len -= 1;
+            }
+            out[..len].copy_from_slice(&text.as_bytes()[..len]);
+            out
+        }
 
         pub(super) fn fixed_text(w: &mut CdrWriter<'_>, field: &[u8]) {
             let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());
@@ -1184,6 +773,345 @@ pub(crate) mod tests {
             w.u32(event.origin);
             fixed_text(&mut w, &event.reason);
         }
+
+        /// The old hand-written encoder of MocapFrame.
+        pub(super) fn frame_bulk(p: &MocapFrame, buf: &mut Vec<u8>) {
+            let mut w = CdrWriter::new(buf);
+            w.u64(p.seq);
+            w.u64(p.frame_number);
+            w.u64(p.source_time_ns);
+            w.u64(p.receive_time_ns);
+            w.u64(p.publish_time_ns);
+            let bodies = p.bodies();
+            w.reserve(52 + bodies.len() * MAX_BODY_CDR + BLOCK_LEN);
+            w.u32(p.body_count);
+            w.u32(p.reserved);
+            w.sequence_len(bodies.len() as u32);
+            for body in bodies {
+                // One body in one append: id, flags, name, then pos and quat (pos ends 8-aligned,
+                // so no padding between them).
+                w.block(|b| {
+                    b.u32(body.id);
+                    b.u32(body.flags);
+                    b.fixed_text(&body.name, simple_text_len(&body.name));
+                    let ([x, y, z], [qw, qx, qy, qz]) = (body.pos, body.quat);
+                    b.f64_array(&[x, y, z, qw, qx, qy, qz]);
+                });
+            }
+        }
+
+        /// The old hand-written encoder of DriveCommand.
+        pub(super) fn cmd(p: &DriveCommand, buf: &mut Vec<u8>) {
+            let mut w = CdrWriter::new(buf);
+            w.u64(p.seq);
+            w.u64(p.tick);
+            w.u64(p.stamp_ns);
+            w.f64(p.v);
+            w.f64(p.omega);
+            w.u32(p.mode);
+            w.u32(p.reserved);
+            w.u64(p.input_frame_number);
+            w.u64(p.input_seq);
+        }
+
+        /// The old hand-written encoder of NavState.
+        pub(super) fn state(p: &NavState, buf: &mut Vec<u8>) {
+            let mut w = CdrWriter::new(buf);
+            w.u64(p.seq);
+            w.u64(p.tick);
+            w.u64(p.stamp_ns);
+            w.f64(p.z);
+            w.f64(p.u);
+            w.i64(p.focal_id);
+            w.f64(p.eta_h);
+            w.f64(p.chi);
+            w.f64(p.kappa);
+            w.f64(p.phi);
+            w.f64(p.robot_x);
+            w.f64(p.robot_y);
+            w.f64(p.robot_theta);
+            w.u32(p.mode);
+            w.u32(p.candidates);
+        }
+
+        /// The old hand-written encoder of TickTiming.
+        pub(super) fn timing(p: &TickTiming, buf: &mut Vec<u8>) {
+            let mut w = CdrWriter::new(buf);
+            w.u64(p.seq);
+            w.u64(p.tick);
+            w.u64(p.deadline_ns);
+            w.u64(p.wake_ns);
+            w.u64(p.input_received_ns);
+            w.u64(p.input_published_ns);
+            w.u64(p.compute_done_ns);
+            w.u64(p.publish_ns);
+            w.u64(p.overruns);
+            w.u64(p.input_gaps);
+        }
+
+        /// The old hand-written decoder of MocapFrame.
+        pub(super) fn decode_frame(data: &[u8]) -> Option<MocapFrame> {
+            let mut r = CdrReader::new(data).ok()?;
+            let mut frame = MocapFrame::EMPTY;
+            frame.seq = r.u64().ok()?;
+            frame.frame_number = r.u64().ok()?;
+            frame.source_time_ns = r.u64().ok()?;
+            frame.receive_time_ns = r.u64().ok()?;
+            frame.publish_time_ns = r.u64().ok()?;
+            let body_count = r.u32().ok()?;
+            frame.reserved = r.u32().ok()?;
+            let bodies = r.sequence_len(MIN_BODY_CDR).ok()?;
+            if bodies != body_count || body_count as usize > MAX_BODIES {
+                return None;
+            }
+            for slot in frame.bodies.iter_mut().take(bodies as usize) {
+                slot.id = r.u32().ok()?;
+                slot.flags = r.u32().ok()?;
+                slot.name = read_fixed_text::<BODY_NAME_LEN>(r.string().ok()?);
+                slot.pos = r.f64_array().ok()?;
+                slot.quat = r.f64_array().ok()?;
+            }
+            frame.body_count = body_count;
+            Some(frame)
+        }
+
+        /// The old hand-written decoder of DriveCommand.
+        pub(super) fn decode_cmd(data: &[u8]) -> Option<DriveCommand> {
+            let mut r = CdrReader::new(data).ok()?;
+            Some(DriveCommand {
+                seq: r.u64().ok()?,
+                tick: r.u64().ok()?,
+                stamp_ns: r.u64().ok()?,
+                v: r.f64().ok()?,
+                omega: r.f64().ok()?,
+                mode: r.u32().ok()?,
+                reserved: r.u32().ok()?,
+                input_frame_number: r.u64().ok()?,
+                input_seq: r.u64().ok()?,
+            })
+        }
+
+        /// The old hand-written decoder of NavState.
+        pub(super) fn decode_state(data: &[u8]) -> Option<NavState> {
+            let mut r = CdrReader::new(data).ok()?;
+            Some(NavState {
+                seq: r.u64().ok()?,
+                tick: r.u64().ok()?,
+                stamp_ns: r.u64().ok()?,
+                z: r.f64().ok()?,
+                u: r.f64().ok()?,
+                focal_id: r.i64().ok()?,
+                eta_h: r.f64().ok()?,
+                chi: r.f64().ok()?,
+                kappa: r.f64().ok()?,
+                phi: r.f64().ok()?,
+                robot_x: r.f64().ok()?,
+                robot_y: r.f64().ok()?,
+                robot_theta: r.f64().ok()?,
+                mode: r.u32().ok()?,
+                candidates: r.u32().ok()?,
+            })
+        }
+
+        /// The old hand-written decoder of TickTiming.
+        pub(super) fn decode_timing(data: &[u8]) -> Option<TickTiming> {
+            let mut r = CdrReader::new(data).ok()?;
+            Some(TickTiming {
+                seq: r.u64().ok()?,
+                tick: r.u64().ok()?,
+                deadline_ns: r.u64().ok()?,
+                wake_ns: r.u64().ok()?,
+                input_received_ns: r.u64().ok()?,
+                input_published_ns: r.u64().ok()?,
+                compute_done_ns: r.u64().ok()?,
+                publish_ns: r.u64().ok()?,
+                overruns: r.u64().ok()?,
+                input_gaps: r.u64().ok()?,
+            })
+        }
+
+        /// The old hand-written decoder of TrialEvent.
+        pub(super) fn decode_event(data: &[u8]) -> Option<TrialEvent> {
+            let mut r = CdrReader::new(data).ok()?;
+            Some(TrialEvent {
+                seq: r.u64().ok()?,
+                stamp_ns: r.u64().ok()?,
+                tick: r.u64().ok()?,
+                kind: r.u32().ok()?,
+                origin: r.u32().ok()?,
+                reason: read_fixed_text::<REASON_LEN>(r.string().ok()?),
+            })
+        }
+
+        // The schema texts as they were written by hand.
+
+        /// The `onav_msgs/msg/Body` definition, the element of `MOCAP_FRAME_SCHEMA`'s `bodies`.
+        macro_rules! body_definition {
+            () => {
+                concat!(
+                    "# One tracked rigid body of a mocap frame.\n\n",
+                    "uint32 TRACKED=1\n",
+                    "uint32 OCCLUDED=2\n\n",
+                    "# Body id: the index in the configured body list, or the source's id.\n",
+                    "uint32 id\n",
+                    "# TRACKED and/or OCCLUDED.\n",
+                    "uint32 flags\n",
+                    "# Body name (at most 32 bytes).\n",
+                    "string name\n",
+                    "# Position in the lab frame, metres.\n",
+                    "float64[3] pos\n",
+                    "# Orientation as a unit quaternion, [w, x, y, z].\n",
+                    "float64[4] quat\n",
+                )
+            };
+        }
+
+        /// `onav_msgs/msg/MocapFrame` with `onav_msgs/msg/Body`.
+        pub(super) const MOCAP_FRAME_SCHEMA: &str = concat!(
+            "# One motion-capture frame: every body the source reports at one instant.\n",
+            "# Stamps are CLOCK_MONOTONIC nanoseconds unless noted.\n\n",
+            "# Publisher sequence number (no gaps).\n",
+            "uint64 seq\n",
+            "# The source's own frame number (Vicon frame counter, VRPN sequence, sim tick).\n",
+            "uint64 frame_number\n",
+            "# The source's time stamp of the frame, ns (source clock; 0 if unknown).\n",
+            "uint64 source_time_ns\n",
+            "# When ingest received the frame (socket read).\n",
+            "uint64 receive_time_ns\n",
+            "# Just before the frame was sent on the bus.\n",
+            "uint64 publish_time_ns\n",
+            "# How many bodies are in use (the length of bodies).\n",
+            "uint32 body_count\n",
+            "# Reserved, zero.\n",
+            "uint32 reserved\n",
+            "# The bodies in use.\n",
+            "Body[] bodies\n",
+            sep!(),
+            "MSG: onav_msgs/Body\n",
+            body_definition!(),
+        );
+
+        /// `onav_msgs/msg/DriveCommand`.
+        pub(super) const DRIVE_COMMAND_SCHEMA: &str = concat!(
+            "# The velocity command for the robot, once per loop tick.\n\n",
+            "uint32 MODE_RUN=0\n",
+            "uint32 MODE_HOLD=1\n",
+            "uint32 MODE_FAILSAFE=2\n",
+            "uint32 MODE_ARRIVED=3\n\n",
+            "# Publisher sequence number (no gaps).\n",
+            "uint64 seq\n",
+            "# Loop tick this command belongs to.\n",
+            "uint64 tick\n",
+            "# CLOCK_MONOTONIC at publish, ns.\n",
+            "uint64 stamp_ns\n",
+            "# Forward speed, m/s (clamped to the platform's limits).\n",
+            "float64 v\n",
+            "# Turn rate, rad/s, counter-clockwise positive (clamped).\n",
+            "float64 omega\n",
+            "# One of MODE_*.\n",
+            "uint32 mode\n",
+            "# Reserved, zero.\n",
+            "uint32 reserved\n",
+            "# frame_number of the mocap frame the command was computed from (0 if none).\n",
+            "uint64 input_frame_number\n",
+            "# seq of the mocap frame the command was computed from (2^64-1 if none).\n",
+            "uint64 input_seq\n",
+        );
+
+        /// `onav_msgs/msg/NavState`.
+        pub(super) const NAV_STATE_SCHEMA: &str = concat!(
+            "# The law's state and the geometry it used, once per loop tick.\n\n",
+            "uint32 MODE_RUN=0\n",
+            "uint32 MODE_HOLD=1\n",
+            "uint32 MODE_FAILSAFE=2\n",
+            "uint32 MODE_ARRIVED=3\n",
+            "int64 NO_FOCAL=-1\n\n",
+            "# Publisher sequence number (no gaps).\n",
+            "uint64 seq\n",
+            "# Loop tick.\n",
+            "uint64 tick\n",
+            "# CLOCK_MONOTONIC at publish, ns.\n",
+            "uint64 stamp_ns\n",
+            "# Opinion z (> 0: pass left, < 0: pass right).\n",
+            "float64 z\n",
+            "# Attention u.\n",
+            "float64 u\n",
+            "# Body id of the focal human, or NO_FOCAL.\n",
+            "int64 focal_id\n",
+            "# Focal human's heading relative to the human-to-robot line, rad.\n",
+            "float64 eta_h\n",
+            "# Distance robot to focal human, m.\n",
+            "float64 chi\n",
+            "# cos(eta_h).\n",
+            "float64 kappa\n",
+            "# Bearing to the goal relative to the robot's heading, rad.\n",
+            "float64 phi\n",
+            "# Robot position x used, m.\n",
+            "float64 robot_x\n",
+            "# Robot position y used, m.\n",
+            "float64 robot_y\n",
+            "# Robot heading used, rad.\n",
+            "float64 robot_theta\n",
+            "# One of MODE_*.\n",
+            "uint32 mode\n",
+            "# How many humans were candidates (in range, in view, approaching).\n",
+            "uint32 candidates\n",
+        );
+
+        /// `onav_msgs/msg/TickTiming`.
+        pub(super) const TICK_TIMING_SCHEMA: &str = concat!(
+            "# When each phase of one loop tick happened (CLOCK_MONOTONIC ns).\n\n",
+            "# Publisher sequence number (no gaps).\n",
+            "uint64 seq\n",
+            "# Loop tick.\n",
+            "uint64 tick\n",
+            "# The absolute deadline the loop slept until.\n",
+            "uint64 deadline_ns\n",
+            "# When the loop woke (wake - deadline = lateness).\n",
+            "uint64 wake_ns\n",
+            "# When the loop took the input frame off the bus.\n",
+            "uint64 input_received_ns\n",
+            "# publish_time_ns of the input frame used (0 if none).\n",
+            "uint64 input_published_ns\n",
+            "# When the law's step returned.\n",
+            "uint64 compute_done_ns\n",
+            "# When the DriveCommand was sent.\n",
+            "uint64 publish_ns\n",
+            "# Missed deadlines since the loop started.\n",
+            "uint64 overruns\n",
+            "# Mocap frames lost by the loop's subscriber (seq gaps) since start.\n",
+            "uint64 input_gaps\n",
+        );
+
+        /// `onav_msgs/msg/TrialEvent`.
+        pub(super) const TRIAL_EVENT_SCHEMA: &str = concat!(
+            "# A change in the trial: start, goal, failsafe in/out, stop, with a reason.\n\n",
+            "uint32 KIND_START=0\n",
+            "uint32 KIND_GOAL_REACHED=1\n",
+            "uint32 KIND_FAILSAFE_ENTERED=2\n",
+            "uint32 KIND_FAILSAFE_LEFT=3\n",
+            "uint32 KIND_STOP=4\n",
+            "uint32 KIND_NOTE=5\n",
+            "uint32 ORIGIN_LOOP=0\n",
+            "uint32 ORIGIN_INGEST=1\n",
+            "uint32 ORIGIN_SIM=2\n",
+            "uint32 ORIGIN_LOGGER=3\n",
+            "uint32 ORIGIN_LAUNCHER=4\n",
+            "uint32 ORIGIN_REPLAY=5\n",
+            "uint32 ORIGIN_DRIVE=6\n\n",
+            "# Publisher sequence number (no gaps, per publishing process).\n",
+            "uint64 seq\n",
+            "# CLOCK_MONOTONIC at publish, ns.\n",
+            "uint64 stamp_ns\n",
+            "# Loop tick at the event (0 outside the loop).\n",
+            "uint64 tick\n",
+            "# One of KIND_*.\n",
+            "uint32 kind\n",
+            "# One of ORIGIN_*: which process published the event.\n",
+            "uint32 origin\n",
+            "# Why (at most 64 bytes).\n",
+            "string reason\n",
+        );
     }
 
     /// A deterministic xorshift stream for the generated payloads.
@@ -1299,19 +1227,210 @@ pub(crate) mod tests {
         }
     }
 
+    fn noisy_cmd(noise: &mut Noise) -> DriveCommand {
+        DriveCommand {
+            seq: noise.next(),
+            tick: noise.next(),
+            stamp_ns: noise.next(),
+            v: noise.float(),
+            omega: noise.float(),
+            mode: noise.below(6) as u32,
+            reserved: noise.below(2) as u32,
+            input_frame_number: noise.next(),
+            input_seq: noise.next(),
+        }
+    }
+
+    fn noisy_state(noise: &mut Noise) -> NavState {
+        NavState {
+            seq: noise.next(),
+            tick: noise.next(),
+            stamp_ns: noise.next(),
+            z: noise.float(),
+            u: noise.float(),
+            focal_id: noise.next() as i64,
+            eta_h: noise.float(),
+            chi: noise.float(),
+            kappa: noise.float(),
+            phi: noise.float(),
+            robot_x: noise.float(),
+            robot_y: noise.float(),
+            robot_theta: noise.float(),
+            mode: noise.below(6) as u32,
+            candidates: noise.next() as u32,
+        }
+    }
+
+    fn noisy_timing(noise: &mut Noise) -> TickTiming {
+        TickTiming {
+            seq: noise.next(),
+            tick: noise.next(),
+            deadline_ns: noise.next(),
+            wake_ns: noise.next(),
+            input_received_ns: noise.next(),
+            input_published_ns: noise.next(),
+            compute_done_ns: noise.next(),
+            publish_ns: noise.next(),
+            overruns: noise.next(),
+            input_gaps: noise.next(),
+        }
+    }
+
+    fn noisy_event(noise: &mut Noise) -> TrialEvent {
+        TrialEvent {
+            seq: noise.next(),
+            stamp_ns: noise.next(),
+            tick: noise.next(),
+            kind: noise.below(8) as u32,
+            origin: noise.below(8) as u32,
+            reason: noise.field::<REASON_LEN>(),
+        }
+    }
+
     #[test]
-    fn text_fields_stop_at_the_first_nul_and_the_last_valid_character() {
-        let cases: [(&[u8], usize); 7] = [
-            (b"", 0),
-            (b"jackal\0\0", 6),
-            (b"abcdefghijklmnop", 16),
-            (b"abcdefgh\0zzzzzzz", 8),
-            ("é".as_bytes(), 2),
-            (&[b'a', 0xc3], 1),
-            (&[0xff, b'a', 0], 0),
+    fn schema_texts_change_only_in_comments() {
+        let old = [
+            (Channel::MocapFrames, reference::MOCAP_FRAME_SCHEMA),
+            (Channel::RobotCmd, reference::DRIVE_COMMAND_SCHEMA),
+            (Channel::ControlState, reference::NAV_STATE_SCHEMA),
+            (Channel::ControlTiming, reference::TICK_TIMING_SCHEMA),
+            (Channel::TrialEvents, reference::TRIAL_EVENT_SCHEMA),
         ];
-        for (field, len) in cases {
-            assert_eq!(fixed_text_len(field), len, "{field:?}");
+        // Every line but the comments: field lines, constants, blank lines, separators and
+        // `MSG:` lines, in order.
+        let bare = |text: &str| -> Vec<String> {
+            text.lines()
+                .filter(|l| !l.trim_start().starts_with('#'))
+                .map(str::to_owned)
+                .collect()
+        };
+        for (channel, old) in old {
+            let new = channel.schema_text();
+            assert_eq!(bare(new), bare(old), "{channel:?}:\n{new}");
+        }
+        assert_eq!(
+            Channel::MocapFrames.schema_name(),
+            "onav_msgs/msg/MocapFrame"
+        );
+        assert_eq!(
+            Channel::RobotCmd.schema_name(),
+            "onav_msgs/msg/DriveCommand"
+        );
+        assert_eq!(
+            Channel::ControlState.schema_name(),
+            "onav_msgs/msg/NavState"
+        );
+        assert_eq!(
+            Channel::ControlTiming.schema_name(),
+            "onav_msgs/msg/TickTiming"
+        );
+        assert_eq!(
+            Channel::TrialEvents.schema_name(),
+            "onav_msgs/msg/TrialEvent"
+        );
+    }
+
+    #[test]
+    fn derived_encoders_write_the_old_bytes() {
+        let mut noise = Noise(0x2545_f491_4f6c_dd1d);
+        let (mut got, mut want) = (Vec::new(), Vec::new());
+        for round in 0..3000 {
+            let frame = noisy_frame(&mut noise);
+            frame.encode_cdr(&mut got);
+            reference::frame_bulk(&frame, &mut want);
+            assert_eq!(got, want, "frame of round {round}");
+            reference::frame(&frame, &mut want);
+            assert_eq!(got, want, "frame of round {round}, field by field");
+
+            let cmd = noisy_cmd(&mut noise);
+            cmd.encode_cdr(&mut got);
+            reference::cmd(&cmd, &mut want);
+            assert_eq!(got, want, "command of round {round}");
+
+            let state = noisy_state(&mut noise);
+            state.encode_cdr(&mut got);
+            reference::state(&state, &mut want);
+            assert_eq!(got, want, "state of round {round}");
+
+            let timing = noisy_timing(&mut noise);
+            timing.encode_cdr(&mut got);
+            reference::timing(&timing, &mut want);
+            assert_eq!(got, want, "timing of round {round}");
+
+            let event = noisy_event(&mut noise);
+            event.encode_cdr(&mut got);
+            reference::event(&event, &mut want);
+            assert_eq!(got, want, "event of round {round}");
+        }
+    }
+
+    /// Bit for bit the same payload (NaN payloads, unused slots and bytes after a NUL too).
+    fn same<M: Logged + core::fmt::Debug>(a: &M, b: &M) -> bool {
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        a.encode_cdr(&mut x);
+        b.encode_cdr(&mut y);
+        x == y && format!("{a:?}") == format!("{b:?}")
+    }
+
+    /// The derived decoder and the old one agree on `data`: both refuse it, or both give the
+    /// same payload.
+    fn agree<M: Logged + core::fmt::Debug>(data: &[u8], old: fn(&[u8]) -> Option<M>, what: &str) {
+        match (M::decode_cdr(data), old(data)) {
+            (Err(_), None) => {}
+            (Ok(new), Some(old)) => assert!(same(&new, &old), "{what}: {new:?}\nold {old:?}"),
+            (new, old) => panic!("{what}: derived {new:?}, old {old:?}"),
+        }
+    }
+
+    /// `data` and some damaged copies: cut short, and with a few bytes changed.
+    fn damaged(data: &[u8], noise: &mut Noise) -> Vec<Vec<u8>> {
+        let mut out = vec![data.to_vec()];
+        for _ in 0..4 {
+            out.push(data[..noise.below(data.len() as u64 + 1) as usize].to_vec());
+            let mut bad = data.to_vec();
+            for _ in 0..=noise.below(3) {
+                let i = noise.below(bad.len() as u64) as usize;
+                bad[i] = match noise.below(4) {
+                    0 => 0,
+                    1 => 0xff,
+                    _ => noise.next() as u8,
+                };
+            }
+            out.push(bad);
+        }
+        out
+    }
+
+    #[test]
+    fn derived_decoders_agree_with_the_old_ones_on_good_cut_and_damaged_bytes() {
+        let mut noise = Noise(0x6a09_e667_f3bc_c909);
+        let mut buf = Vec::new();
+        for round in 0..1500 {
+            let mut frame = noisy_frame(&mut noise);
+            if round % 2 == 0 {
+                // Mostly valid frames, so damage lands in their bodies.
+                frame.body_count = frame.body_count.min(MAX_BODIES as u32);
+            }
+            frame.encode_cdr(&mut buf);
+            for data in damaged(&buf, &mut noise) {
+                agree(&data, reference::decode_frame, "frame");
+            }
+            noisy_cmd(&mut noise).encode_cdr(&mut buf);
+            for data in damaged(&buf, &mut noise) {
+                agree(&data, reference::decode_cmd, "command");
+            }
+            noisy_state(&mut noise).encode_cdr(&mut buf);
+            for data in damaged(&buf, &mut noise) {
+                agree(&data, reference::decode_state, "state");
+            }
+            noisy_timing(&mut noise).encode_cdr(&mut buf);
+            for data in damaged(&buf, &mut noise) {
+                agree(&data, reference::decode_timing, "timing");
+            }
+            noisy_event(&mut noise).encode_cdr(&mut buf);
+            for data in damaged(&buf, &mut noise) {
+                agree(&data, reference::decode_event, "event");
+            }
         }
     }
 }

@@ -78,6 +78,8 @@
 //! assert!(Lamp::decode(&buf[..buf.len() - 1]).is_err());
 //! ```
 
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
 // The derive's code names `::onav_msg`, in this crate's own tests too.
 extern crate self as onav_msg;
 
