@@ -1,6 +1,6 @@
 //! Encodes N mocap frames of 32 tracked bodies the way the logger's writer does (the frame's
-//! `onav_msgs/msg/MocapFrame` CDR, then its `/tf` TFMessage, into reused buffers), for
-//! instruction counts under callgrind:
+//! `onav_msgs/msg/MocapFrame` CDR, from its `#[derive(Message)]`, then its `/tf` TFMessage,
+//! into reused buffers), for instruction counts under callgrind:
 //! `valgrind --tool=callgrind target/release/examples/encode_count 10000` minus the same with
 //! 0, divided by 10000, is the instructions per frame. `encode_count N loop` encodes N loop
 //! messages instead (a DriveCommand with its `/cmd_vel` Twist, or a NavState, alternating).
