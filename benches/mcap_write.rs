@@ -39,8 +39,8 @@ use std::time::{Duration, Instant, SystemTime};
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use onav_bus::{Body, DriveCommand, DriveMode, MocapFrame, NavState, MAX_BODIES};
+use onav_logger::options::DEFAULT_CHUNK_SIZE;
 use onav_logger::schema::{encode_tf, Logged, Sample, Twist};
-use onav_logger::writer::DEFAULT_CHUNK_SIZE;
 use onav_logger::{TrialMeta, TrialWriter, WriterOptions};
 use serde_json::json;
 

@@ -227,9 +227,11 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
         );
     }
     // What did get to disk before it filled is still readable.
-    let mut reader =
-        onav_logger::TrialReader::open(Path::new(failed.trim_start_matches("FAILED ").trim()))
-            .expect("open the failed file");
+    let mut reader = onav_logger::TrialReader::open(
+        Path::new(failed.trim_start_matches("FAILED ").trim()),
+        onav_logger::Select::ALL,
+    )
+    .expect("open the failed file");
     let read = reader.by_ref().filter(|m| m.is_ok()).count();
     assert!(read > 0, "nothing readable in the failed file");
     eprintln!("disk full: {read} messages readable; {}", counts.join("; "));

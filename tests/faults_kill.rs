@@ -377,7 +377,8 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
 
     // The partial file: the streaming reader yields its closed chunks; every command published
     // up to its last flush is there, with no gap, and the loss is at most the flush interval.
-    let mut reader = onav_logger::TrialReader::open(partial).expect("open partial");
+    let mut reader =
+        onav_logger::TrialReader::open(partial, onav_logger::Select::ALL).expect("open partial");
     let mut cmds = Vec::new();
     for m in reader.by_ref() {
         if let Ok(onav_logger::LoggedMessage::Cmd(c)) = m.map(|m| m.message) {

@@ -218,7 +218,7 @@ fn after_kill_9_the_flushed_chunks_stream_out_and_recover_into_a_finished_copy()
     // Bounded wait until the timed flush (20 ms) has put every state in a closed chunk.
     let deadline = Instant::now() + WAIT;
     loop {
-        let reader = onav_logger::TrialReader::open(&file).unwrap();
+        let reader = onav_logger::TrialReader::open(&file, onav_logger::Select::ALL).unwrap();
         let states = reader
             .flatten()
             .filter(|m| m.channel == onav_logger::Channel::ControlState)

@@ -11,7 +11,7 @@ mod replay_support;
 use common::*;
 use onav_bus::DriveMode;
 use onav_logger::schema::Sample;
-use onav_replay::read::{PayloadStream, Select};
+use onav_logger::{Select, TrialReader};
 use onav_replay::recover::rewrite_trial;
 use replay_support::*;
 use std::path::PathBuf;
@@ -51,8 +51,9 @@ fn resim_of_a_recorded_live_trial_is_identical_bit_for_bit() {
 #[test]
 fn one_pose_moved_by_a_millimetre_is_named_at_the_tick_that_used_it() {
     // The frame used by a tick in the middle of the run, while the law drives.
-    let cmds: Vec<_> = PayloadStream::open(trial(), Select::RESIM)
+    let cmds: Vec<_> = TrialReader::open(trial(), Select::RESIM)
         .unwrap()
+        .samples()
         .filter_map(|s| match s {
             Sample::Cmd(c) if c.mode == DriveMode::Run as u32 => Some(c),
             _ => None,

@@ -11,7 +11,7 @@ use onav_bus::ipc::Bus;
 use onav_bus::TrialEventKind;
 use onav_bus::{Body, DriveCommand, MocapFrame, NavState, Origin, TickTiming, TrialEvent};
 use onav_logger::schema::Channel;
-use onav_replay::read::{PayloadStream, Select};
+use onav_logger::{Select, TrialReader};
 use replay_support::*;
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -107,7 +107,7 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
     // Bounded wait until the timed flush has closed a chunk holding every state.
     let deadline = Instant::now() + WAIT;
     loop {
-        let mut stream = PayloadStream::open(&file, Select::ALL).unwrap();
+        let mut stream = TrialReader::open(&file, Select::PAYLOADS).unwrap();
         stream.by_ref().for_each(drop);
         if stream.recovery().counts[Channel::ControlState.index()] == N {
             break;

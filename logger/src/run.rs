@@ -20,8 +20,10 @@
 //! ends. A write error (disk full) never stops the drain thread, so the publishers are never
 //! affected; the failed file's messages are counted `lost` and reported.
 
+use crate::meta::TrialMeta;
+use crate::options::{LoggerTable, WriterOptions};
 use crate::schema::{Channel, Sample};
-use crate::writer::{FinishError, TrialMeta, TrialSummary, TrialWriter, WriteError, WriterOptions};
+use crate::writer::{FinishError, TrialSummary, TrialWriter, WriteError};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use onav_bus::ipc::{waitset, Bus, BusError, CallbackProgression, Subscriber};
 use onav_bus::{Payload, TrialEventKind};
@@ -30,8 +32,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::Duration;
 
-/// Default capacity of the queue between the drain and write threads, samples.
-pub const DEFAULT_QUEUE_CAPACITY: usize = 4096;
+pub use crate::options::DEFAULT_QUEUE_CAPACITY;
 
 /// What the logger process does.
 #[derive(Clone, Debug)]
@@ -61,6 +62,13 @@ impl LoggerConfig {
             prefix: None,
             poll: Duration::from_millis(50),
         }
+    }
+
+    /// Writer options and queue capacity from a `[logger]` table.
+    pub fn with_table(mut self, table: &LoggerTable) -> LoggerConfig {
+        self.writer = table.writer_options();
+        self.queue_capacity = table.queue_capacity;
+        self
     }
 }
 

@@ -8,7 +8,7 @@
 mod common;
 
 use common::*;
-use onav_logger::writer::{TrialMeta, TrialWriter, WriterOptions};
+use onav_logger::{TrialMeta, TrialWriter, WriterOptions};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 

@@ -8,7 +8,7 @@ mod common;
 use common::*;
 use onav_bus::{Origin, TrialEventKind};
 use onav_logger::schema::Channel;
-use onav_logger::writer::{read_trial, TrialMeta, TrialWriter, WriterOptions};
+use onav_logger::{read_trial, TrialMeta, TrialWriter, WriterOptions};
 use std::path::Path;
 
 /// Writes `ticks` loop ticks of every payload, with a start and a stop event.

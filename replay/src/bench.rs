@@ -45,11 +45,12 @@ use onav_rt::sched::{apply_rt_settings, baseline, RtReport, RtSettings, SettingO
 use serde::Serialize;
 
 use crate::cyclictest::{self, CyclictestRun};
-use crate::head::{loop_config_of, HeadError, TrialHead};
+use crate::loop_config::{loop_config_of, loop_table, LoopConfigError};
 use crate::play::{ns_histogram, play, PlayOptions, PlayStats, Progress};
 use crate::plot::{latency_plot, timeline_plot, Series, BASELINE, CYCLICTEST, LOOP, OTHER};
 use crate::source::{FrameSource, McapFrames};
 use crate::stats::{hgrm, percentile_curve, ratio, Summary};
+use onav_logger::TrialHead;
 
 /// How to benchmark.
 #[derive(Clone, Debug)]
@@ -123,7 +124,7 @@ impl BenchOptions {
 pub enum BenchError {
     /// The trial's head (config) is unusable.
     #[error(transparent)]
-    Head(#[from] HeadError),
+    Head(#[from] LoopConfigError),
     /// The rate is refused by the loop's config rules, or another loop setting is.
     #[error("the benchmark's loop config: {0}")]
     Config(String),
@@ -508,7 +509,7 @@ pub fn bench_loop_table(
     head: &TrialHead,
     options: &BenchOptions,
 ) -> Result<toml::Table, BenchError> {
-    let mut table = head.loop_table()?;
+    let mut table = loop_table(head)?;
     table.remove("period_s");
     table.remove("stop_after_arrival_s");
     table.insert("rate_hz".into(), toml::Value::Float(options.rate_hz));
@@ -535,7 +536,7 @@ pub fn run_bench(
         path: options.out.clone(),
         error,
     })?;
-    let head = TrialHead::read(&options.trial)?;
+    let head = TrialHead::read(&options.trial).map_err(LoopConfigError::from)?;
     let table = bench_loop_table(&head, options)?;
     let config = loop_config_of(&table).map_err(|e| BenchError::Config(e.to_string()))?;
     let period_ns = config.period_ns();
@@ -813,7 +814,7 @@ pub fn run_bench(
         histograms,
         loop_timeline,
         baseline_timeline,
-        recovery_line: crate::read::recovery_line(&recovery),
+        recovery_line: recovery.to_string(),
         own_prefix: (!options.attach).then_some(prefix),
     })
 }

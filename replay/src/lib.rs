@@ -2,10 +2,12 @@
 //! timer and `cyclictest`, bit-exact re-simulation, and crash recovery (DESIGN.md section 8).
 //! The binary `onav-replay` is a thin shell over these modules.
 //!
-//! - [`head`]: a trial file's metadata and attached stack config, and the [`LoopConfig`] it ran
-//!   with.
-//! - [`read`]: the payloads of a trial file, streamed (an unfinished file gives its closed
-//!   chunks and says so).
+//! - [`loop_config`]: the [`LoopConfig`] a trial ran with, from the stack config attached to
+//!   its file.
+//!
+//! Trial files are read with the logger's one reader ([`onav_logger::read`]: streaming with a
+//! channel selection, the head, recovery), so replay and the logger cannot disagree on the
+//! format.
 //! - [`source`], [`play`]: frames from a trial, an ETH/UCY file or a scenario, published at
 //!   their recorded timing on absolute deadlines (`onav-replay play`).
 //! - [`bench`](mod@bench), [`stats`], [`cyclictest`], [`plot`]: the loop timing benchmark and its report,
@@ -27,10 +29,9 @@
 
 pub mod bench;
 pub mod cyclictest;
-pub mod head;
+pub mod loop_config;
 pub mod play;
 pub mod plot;
-pub mod read;
 pub mod recover;
 pub mod resim;
 pub mod source;

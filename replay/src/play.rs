@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use hdrhistogram::Histogram;
 use onav_bus::{monotonic_ns, MocapFrame};
-use onav_logger::writer::Recovery;
+use onav_logger::Recovery;
 use onav_rt::sched::sleep_until_ns;
 
 use crate::source::FrameSource;

@@ -19,7 +19,7 @@
 //! `to_bits`. The first difference ends the run: [`Verdict::Diverged`] names the tick, the field
 //! and both values.
 //!
-//! The file is streamed ([`PayloadStream`]): frames wait in a window until the tick that uses
+//! The file is streamed ([`TrialReader`]): frames wait in a window until the tick that uses
 //! them, so memory does not grow with the trial. The final hold command the loop sends when it
 //! stops (a tick number with no NavState) is not a tick and is skipped; ticks cut off by the end
 //! of an unfinished file are reported, not failed.
@@ -30,8 +30,7 @@ use std::time::Instant;
 
 use nalgebra::Vector2;
 use onav_bus::{monotonic_ns, DriveCommand, DriveMode, MocapFrame, NavState, MAX_BODIES};
-use onav_logger::schema::Sample;
-use onav_logger::writer::Recovery;
+use onav_logger::{ReadError, Recovery, Sample, Select, TrialReader};
 use onav_nav::law::{Human, RobotPose};
 use onav_nav::observe::{Observer, NO_HUMANS};
 use onav_nav::params::NavParams;
@@ -39,8 +38,7 @@ use onav_nav::tick::{HeldInput, LoopLaw};
 use onav_nav::watchdog::{FailsafeCause, Health};
 use onav_rt_loop::live::LoopConfig;
 
-use crate::head::{HeadError, TrialHead};
-use crate::read::{OpenError, PayloadStream, Select};
+use crate::loop_config::{loop_config_of_file, LoopConfigError};
 
 /// Pending ticks or frames beyond which a missing one is declared lost (about 10 s at 1 kHz).
 const WINDOW: usize = 10_000;
@@ -148,10 +146,10 @@ impl ResimReport {
 pub enum ResimError {
     /// The file cannot be opened.
     #[error(transparent)]
-    Open(#[from] OpenError),
+    Open(#[from] ReadError),
     /// Its head holds no usable loop config.
     #[error(transparent)]
-    Head(#[from] HeadError),
+    Head(#[from] LoopConfigError),
     /// The log does not start at tick 0, so the law's state at its first tick is unknown.
     #[error("the log's first tick is {0}, not 0: the law's state before it is unknown (a file the logger started mid-trial?)")]
     StartsLate(u64),
@@ -285,13 +283,16 @@ fn compare(
 }
 
 impl Resim {
-    fn new(config: &LoopConfig, path: &Path) -> Result<Resim, HeadError> {
+    fn new(config: &LoopConfig, path: &Path) -> Result<Resim, LoopConfigError> {
         Ok(Resim {
             observer: Observer::new(&config.robot, config.humans.clone()),
-            params: config.nav.resolve().map_err(|e| HeadError::LoopConfig {
-                path: path.to_owned(),
-                error: e.into(),
-            })?,
+            params: config
+                .nav
+                .resolve()
+                .map_err(|e| LoopConfigError::LoopConfig {
+                    path: path.to_owned(),
+                    error: e.into(),
+                })?,
             goal: Vector2::new(config.goal[0], config.goal[1]),
             dt: config.period_ns() as f64 * 1e-9,
             core: LoopLaw::default(),
@@ -412,14 +413,13 @@ impl Resim {
 /// Re-simulates the trial file at `path` (see the module docs).
 pub fn resim(path: &Path) -> Result<ResimReport, ResimError> {
     let started = Instant::now();
-    let head = TrialHead::read(path)?;
-    let config = head.loop_config()?;
+    let config = loop_config_of_file(path)?;
     let mut sim = Resim::new(&config, path)?;
-    let mut stream = PayloadStream::open(path, Select::RESIM)?;
+    let mut stream = TrialReader::open(path, Select::RESIM)?;
     let mut verdict = Verdict::Identical;
     let mut fed = 0u32;
     let mut compute_ns = 0u64;
-    for sample in stream.by_ref() {
+    for sample in stream.samples() {
         sim.feed(sample);
         fed += 1;
         // Ticks are run in batches: the window then holds a tick's frame, command and state.

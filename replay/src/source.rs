@@ -2,7 +2,7 @@
 //! or a sim scenario's humans, each as [`TimedFrame`]s (time since the source's start, frame).
 //!
 //! - **MCAP** ([`McapFrames`]): the logged frames in file order, timed by their logged publish
-//!   stamp, streamed ([`PayloadStream`]), so an unfinished file plays its closed chunks.
+//!   stamp, streamed ([`TrialReader`]), so an unfinished file plays its closed chunks.
 //! - **ETH/UCY** ([`EthFrames`], `*.txt`): every track of the file through the sim's reader
 //!   ([`onav_world::movers::load_eth`], interpolated, heading from motion), sampled at a rate;
 //!   each frame holds the people present at that instant (at most `MAX_BODIES`, ids = the
@@ -18,14 +18,11 @@
 use std::path::{Path, PathBuf};
 
 use onav_bus::{Body, MocapFrame};
-use onav_logger::schema::Sample;
-use onav_logger::writer::Recovery;
+use onav_logger::{ReadError, Recovery, Sample, Select, TrialReader};
 use onav_nav::observe::quat_of_yaw;
 use onav_world::movers::{load_eth, Track, TrackError};
 use onav_world::scenario::{Scenario, ScenarioError};
 use onav_world::vicon::{s_to_ns, VirtualVicon, World, WorldError};
-
-use crate::read::{OpenError, PayloadStream, Select};
 
 /// Height of a human's hat marker in generated frames, m (as the sim's Vicon).
 const HAT_Z: f64 = 1.7;
@@ -44,7 +41,7 @@ pub struct TimedFrame {
 pub enum SourceError {
     /// The trial file cannot be opened.
     #[error(transparent)]
-    Open(#[from] OpenError),
+    Open(#[from] ReadError),
     /// The ETH/UCY file is unreadable or malformed.
     #[error(transparent)]
     Track(#[from] TrackError),
@@ -95,7 +92,7 @@ pub trait FrameSource: Iterator<Item = TimedFrame> {
 
 /// The logged frames of a trial file (see the module docs).
 pub struct McapFrames {
-    stream: PayloadStream<std::io::BufReader<std::fs::File>>,
+    stream: TrialReader<std::io::BufReader<std::fs::File>>,
     first_ns: Option<u64>,
 }
 
@@ -103,7 +100,7 @@ impl McapFrames {
     /// Opens a trial file.
     pub fn open(path: &Path) -> Result<McapFrames, SourceError> {
         Ok(McapFrames {
-            stream: PayloadStream::open(path, Select::FRAMES)?,
+            stream: TrialReader::open(path, Select::FRAMES)?,
             first_ns: None,
         })
     }
@@ -112,7 +109,7 @@ impl McapFrames {
 impl Iterator for McapFrames {
     type Item = TimedFrame;
     fn next(&mut self) -> Option<TimedFrame> {
-        for sample in self.stream.by_ref() {
+        for sample in self.stream.samples() {
             if let Sample::Mocap(frame) = sample {
                 let first = *self.first_ns.get_or_insert(frame.publish_time_ns);
                 return Some(TimedFrame {

@@ -5,7 +5,7 @@
 
 use nalgebra::Vector2;
 use onav_bus::{Body, DriveMode, MocapFrame, NavState};
-use onav_logger::writer::{TrialMeta, TrialWriter, WriterOptions};
+use onav_logger::{TrialMeta, TrialWriter, WriterOptions};
 use onav_nav::observe::{quat_of_yaw, Observer, NO_HUMANS};
 use onav_nav::params::NavParams;
 use onav_nav::tick::{HeldInput, LoopLaw};

@@ -12,7 +12,7 @@
 use anyhow::Context;
 use clap::Parser;
 use onav_logger::run::{run, LoggerConfig, LoggerEvent, DEFAULT_QUEUE_CAPACITY};
-use onav_logger::writer::{Compression, TrialMeta, TrialSummary, WriterOptions};
+use onav_logger::{Compression, TrialMeta, TrialSummary, WriterOptions};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -13,11 +13,11 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use onav_bus::ipc::Bus;
 use onav_bus::monotonic_ns;
+use onav_logger::read::channel_counts;
 use onav_replay::bench::{
     remove_prefix_files, run_bench, summary_table, write_outputs, BenchOptions,
 };
 use onav_replay::play::{play, PlayOptions, Progress};
-use onav_replay::read::{channel_counts, recovery_line};
 use onav_replay::resim::{resim, Verdict};
 use onav_replay::source::{open_source, survey, SourceKind};
 use onav_rt::sched::{apply_rt_settings, sleep_until_ns, RtSettings};
@@ -219,7 +219,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 if stats.interrupted { " (interrupted)" } else { "" }
             );
             if let Some(r) = &stats.recovery {
-                println!("{}", recovery_line(r));
+                println!("{r}");
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -271,7 +271,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Resim { trial } => {
             let report = resim(&trial)?;
-            println!("{}", recovery_line(&report.recovery));
+            println!("{}", report.recovery);
             if report.cut_off > 0 {
                 println!(
                     "{} ticks at the end cut off by the file's end (not compared)",
@@ -299,7 +299,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Recover { broken, output } => {
             let (summary, recovery) = onav_replay::recover::recover(&broken, &output)?;
-            println!("{}", recovery_line(&recovery));
+            println!("{recovery}");
             for (topic, n) in channel_counts(&summary.counts.map(|c| c.written)) {
                 println!("saved {topic} {n}");
             }

@@ -1,0 +1,761 @@
+//! Reading trial files: the one reader of the format, used by replay (play, bench, resim,
+//! recover), the logger's own recovery and every test.
+//!
+//! One record pump underneath: mcap's sans-io `LinearReader` fed from any [`Read`], records in
+//! file order, memory bounded by one chunk. Three ways in:
+//!
+//! - [`TrialReader`]: the messages in file order, streaming, decoding only the channels of its
+//!   [`Select`]ion (the others are counted, never decoded: resim asks for frames, commands and
+//!   states and never pays for `/tf` or `/cmd_vel`). A chunk's messages come out only once the
+//!   whole chunk is in and its CRC checked, so a file cut anywhere (a crash: no footer, an
+//!   open chunk) yields exactly the messages of its whole chunks and then ends;
+//!   [`TrialReader::recovery`] says how much came out and why it stopped. The metadata and
+//!   attachments it passes are kept.
+//! - [`TrialHead`]: the metadata and the attached configuration, which the writer puts before
+//!   the first message: read from the start of the file up to the first chunk after them,
+//!   which is skipped unopened, so the head of a long or unfinished file costs a few records.
+//! - [`read_trial`]: a whole file decoded into a [`Trial`], on a [`TrialReader`] of every
+//!   channel.
+//!
+//! Every message is decoded by the schema module's [`LoggedMessage::decode`] (the codec the
+//! writer encodes with), so reader and writer cannot drift apart.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::{Path, PathBuf};
+
+use mcap::records::{op, Record};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use onav_bus::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
+
+use crate::meta::{AttachedFile, TrialMeta, TrialStart};
+use crate::schema::{Channel, DecodeError, LoggedMessage, Sample, Transform, Twist};
+
+/// The longest record a reader takes in, bytes: far above the largest chunk the writer makes
+/// (16 MiB), and what bounds the memory a damaged length field can ask for.
+pub const RECORD_LENGTH_LIMIT: usize = 64 << 20;
+/// Records a head read looks at, at most, in a file whose metadata is not where the logger
+/// puts it.
+pub const HEAD_RECORD_LIMIT: usize = 256;
+/// Read buffer of a file opened by path, bytes.
+const READ_BUFFER: usize = 256 * 1024;
+
+/// Which channels a [`TrialReader`] decodes; the others are counted, not decoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Select([bool; 7]);
+
+impl Select {
+    /// No channel decoded (counting only).
+    pub const NONE: Select = Select([false; 7]);
+    /// Every channel, `/cmd_vel` and `/tf` included.
+    pub const ALL: Select = Select([true; 7]);
+    /// The five bus payload channels (what a copy needs: `/tf` and `/cmd_vel` derive from them).
+    pub const PAYLOADS: Select = Select::of(&[
+        Channel::MocapFrames,
+        Channel::RobotCmd,
+        Channel::ControlState,
+        Channel::ControlTiming,
+        Channel::TrialEvents,
+    ]);
+    /// Mocap frames only (play).
+    pub const FRAMES: Select = Select::of(&[Channel::MocapFrames]);
+    /// What resim needs: frames, commands, states.
+    pub const RESIM: Select = Select::of(&[
+        Channel::MocapFrames,
+        Channel::RobotCmd,
+        Channel::ControlState,
+    ]);
+
+    /// These channels.
+    pub const fn of(channels: &[Channel]) -> Select {
+        let mut set = [false; 7];
+        let mut i = 0;
+        while i < channels.len() {
+            set[channels[i] as usize] = true;
+            i += 1;
+        }
+        Select(set)
+    }
+
+    /// This selection and `channel`.
+    pub const fn with(mut self, channel: Channel) -> Select {
+        self.0[channel as usize] = true;
+        self
+    }
+
+    /// Whether `channel` is decoded.
+    pub fn wants(&self, channel: Channel) -> bool {
+        self.0[channel.index()]
+    }
+}
+
+/// A trial file could not be read at all, or one message could not be decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file could not be opened.
+    #[error("cannot read {path}: {source}")]
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not a single record could be read (bad magic, an empty file).
+    #[error("{path} is not an MCAP file: {detail}")]
+    NotMcap {
+        /// The file.
+        path: PathBuf,
+        /// The reader's complaint.
+        detail: String,
+    },
+    /// One message could not be decoded (the stream goes on).
+    #[error("message {sequence} on {}: {source}", channel.topic())]
+    Decode {
+        /// Its channel.
+        channel: Channel,
+        /// Its MCAP sequence.
+        sequence: u32,
+        /// Why.
+        source: DecodeError,
+    },
+}
+
+/// One decoded message with its MCAP header fields.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadMessage {
+    /// The channel.
+    pub channel: Channel,
+    /// MCAP sequence (the payload seq, truncated to u32).
+    pub sequence: u32,
+    /// MCAP log time (the publish stamp, CLOCK_MONOTONIC ns).
+    pub log_time: u64,
+    /// MCAP publish time (the same).
+    pub publish_time: u64,
+    /// The decoded message.
+    pub message: LoggedMessage,
+}
+
+/// How much of a file a reader got out, and why it stopped.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Recovery {
+    /// Messages read per channel ([`Channel::index`]), decoded or not selected; not the
+    /// undecodable ones.
+    pub counts: [u64; 7],
+    /// Messages on topics that are not onav channels (skipped).
+    pub foreign: u64,
+    /// Messages that failed to decode (skipped).
+    pub undecodable: u64,
+    /// The stream reached the end magic with no error (false for an unfinished file).
+    pub complete: bool,
+    /// What ended the stream early, if anything.
+    pub error: Option<String>,
+}
+
+impl Recovery {
+    /// All messages read.
+    pub fn messages(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+}
+
+/// `read N messages (file complete)`, or `read N messages of an unfinished or damaged file
+/// (what ended it): recovered what its closed chunks hold`, and the undecodable count if any.
+impl std::fmt::Display for Recovery {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let n = self.messages();
+        match (&self.error, self.complete) {
+            (_, true) => write!(f, "read {n} messages (file complete)")?,
+            (None, false) => write!(f, "read {n} messages (stopped before the file's end)")?,
+            (Some(e), false) => write!(
+                f,
+                "read {n} messages of an unfinished or damaged file ({e}): recovered what its closed chunks hold"
+            )?,
+        }
+        if self.undecodable > 0 {
+            write!(f, ", {} undecodable skipped", self.undecodable)?;
+        }
+        Ok(())
+    }
+}
+
+/// Per-channel counts as `(topic, n)` pairs, channels with messages only.
+pub fn channel_counts(counts: &[u64; 7]) -> Vec<(&'static str, u64)> {
+    Channel::ALL
+        .iter()
+        .map(|c| (c.topic(), counts[c.index()]))
+        .filter(|(_, n)| *n > 0)
+        .collect()
+}
+
+/// Metadata records by name (`onav`, `parameters`, `onav_counts`).
+pub type Metadata = BTreeMap<String, BTreeMap<String, String>>;
+
+/// The records around the messages that a reader keeps: metadata and attachments.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+struct Kept {
+    metadata: Metadata,
+    attachments: Vec<AttachedFile>,
+}
+
+impl Kept {
+    /// Keeps a metadata or attachment record (parsed from `opcode` and `data`); true if it was
+    /// one.
+    fn keep(&mut self, opcode: u8, data: &[u8]) -> Result<bool, String> {
+        match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
+            Record::Metadata(m) => {
+                self.metadata.insert(m.name, m.metadata);
+                Ok(true)
+            }
+            Record::Attachment { header, data, .. } => {
+                self.attachments.push(AttachedFile {
+                    name: header.name,
+                    media_type: header.media_type,
+                    data: data.into_owned(),
+                });
+                Ok(true)
+            }
+            _ => Ok(false),
+        }
+    }
+}
+
+/// Records in file order out of any byte source (mcap's sans-io linear reader, fed on demand).
+struct Pump<R> {
+    source: R,
+    reader: LinearReader,
+}
+
+impl<R: Read> Pump<R> {
+    fn new(source: R, options: LinearReaderOptions) -> Pump<R> {
+        Pump {
+            source,
+            reader: LinearReader::new_with_options(
+                options.with_record_length_limit(RECORD_LENGTH_LIMIT),
+            ),
+        }
+    }
+
+    /// Hands the next record (opcode, body) to `take`; None at the end of the file, the
+    /// reader's or the source's error as text when the file breaks off.
+    fn next_record<T>(&mut self, take: impl FnOnce(u8, &[u8]) -> T) -> Option<Result<T, String>> {
+        loop {
+            match self.reader.next_event()? {
+                Err(e) => return Some(Err(e.to_string())),
+                Ok(LinearReadEvent::Record { opcode, data }) => {
+                    return Some(Ok(take(opcode, data)))
+                }
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let read = loop {
+                        match self.source.read(self.reader.insert(need)) {
+                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                            other => break other,
+                        }
+                    };
+                    match read {
+                        Ok(n) => self.reader.notify_read(n),
+                        Err(e) => return Some(Err(format!("read error: {e}"))),
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// What a [`TrialReader`] knows besides its position: the channel table, the counts, and the
+/// records it keeps.
+struct Seen {
+    select: Select,
+    /// MCAP channel id -> onav channel (None: a foreign topic).
+    channels: Vec<Option<Channel>>,
+    recovery: Recovery,
+    records: u64,
+    kept: Kept,
+}
+
+impl Seen {
+    /// One record: a message of a selected channel comes out, decoded or as its decode error;
+    /// everything else is noted. Err: a record that does not parse.
+    fn take(
+        &mut self,
+        opcode: u8,
+        data: &[u8],
+    ) -> Result<Option<Result<ReadMessage, ReadError>>, String> {
+        self.records += 1;
+        match opcode {
+            op::MESSAGE => {}
+            op::CHANNEL => {
+                if let Record::Channel(c) =
+                    mcap::parse_record(opcode, data).map_err(|e| e.to_string())?
+                {
+                    let id = usize::from(c.id);
+                    if self.channels.len() <= id {
+                        self.channels.resize(id + 1, None);
+                    }
+                    self.channels[id] = Channel::from_topic(&c.topic);
+                }
+                return Ok(None);
+            }
+            op::METADATA | op::ATTACHMENT => {
+                self.kept.keep(opcode, data)?;
+                return Ok(None);
+            }
+            _ => return Ok(None),
+        }
+        let Record::Message { header, data } =
+            mcap::parse_record(opcode, data).map_err(|e| e.to_string())?
+        else {
+            return Ok(None);
+        };
+        let Some(channel) = self
+            .channels
+            .get(usize::from(header.channel_id))
+            .copied()
+            .flatten()
+        else {
+            self.recovery.foreign += 1;
+            return Ok(None);
+        };
+        if !self.select.wants(channel) {
+            self.recovery.counts[channel.index()] += 1;
+            return Ok(None);
+        }
+        Ok(Some(match LoggedMessage::decode(channel, &data) {
+            Ok(message) => {
+                self.recovery.counts[channel.index()] += 1;
+                Ok(ReadMessage {
+                    channel,
+                    sequence: header.sequence,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    message,
+                })
+            }
+            Err(source) => {
+                self.recovery.undecodable += 1;
+                Err(ReadError::Decode {
+                    channel,
+                    sequence: header.sequence,
+                    source,
+                })
+            }
+        }))
+    }
+}
+
+/// The messages of a trial file in file order, decoded for the selected channels (see the
+/// [module docs](self)). A message that fails to decode comes out as an error and the stream
+/// goes on; a file that breaks off ends the stream, and [`TrialReader::recovery`] says why.
+pub struct TrialReader<R: Read> {
+    pump: Pump<R>,
+    seen: Seen,
+    done: bool,
+}
+
+impl TrialReader<BufReader<File>> {
+    /// Opens a trial file.
+    pub fn open(path: &Path, select: Select) -> Result<Self, ReadError> {
+        let file = File::open(path).map_err(|source| ReadError::Open {
+            path: path.to_owned(),
+            source,
+        })?;
+        Ok(TrialReader::new(
+            BufReader::with_capacity(READ_BUFFER, file),
+            select,
+        ))
+    }
+}
+
+impl<R: Read> TrialReader<R> {
+    /// Streams from any byte source.
+    pub fn new(source: R, select: Select) -> Self {
+        TrialReader {
+            // A chunk is decompressed whole and its CRC checked before its first message comes
+            // out: a chunk cut short yields nothing, never a part.
+            pump: Pump::new(
+                source,
+                LinearReaderOptions::default().with_prevalidate_chunk_crcs(true),
+            ),
+            seen: Seen {
+                select,
+                channels: Vec::new(),
+                recovery: Recovery::default(),
+                records: 0,
+                kept: Kept::default(),
+            },
+            done: false,
+        }
+    }
+
+    /// Messages read so far per channel, whether the stream reached the file's end magic, and
+    /// what ended it early. Final once the iterator returned `None`.
+    pub fn recovery(&self) -> &Recovery {
+        &self.seen.recovery
+    }
+
+    /// The metadata records passed so far (`onav` and `parameters` near the start,
+    /// `onav_counts` at the end of a finished file).
+    pub fn metadata(&self) -> &Metadata {
+        &self.seen.kept.metadata
+    }
+
+    /// The attachments passed so far (the configuration, near the start).
+    pub fn attachments(&self) -> &[AttachedFile] {
+        &self.seen.kept.attachments
+    }
+
+    /// The bus payloads of the stream, in file order (undecodable messages skipped, counted in
+    /// [`Recovery::undecodable`]; `/tf` and `/cmd_vel` skipped).
+    pub fn samples(&mut self) -> Samples<'_, R> {
+        Samples(self)
+    }
+}
+
+impl<R: Read> Iterator for TrialReader<R> {
+    type Item = Result<ReadMessage, ReadError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while !self.done {
+            let seen = &mut self.seen;
+            match self
+                .pump
+                .next_record(|opcode, data| seen.take(opcode, data))
+            {
+                None => {
+                    self.done = true;
+                    self.seen.recovery.complete = self.seen.recovery.error.is_none();
+                }
+                Some(Err(e)) | Some(Ok(Err(e))) => {
+                    self.done = true;
+                    self.seen.recovery.error = Some(e);
+                }
+                Some(Ok(Ok(Some(item)))) => return Some(item),
+                Some(Ok(Ok(None))) => {}
+            }
+        }
+        None
+    }
+}
+
+/// The bus payloads of a [`TrialReader`] (see [`TrialReader::samples`]).
+pub struct Samples<'a, R: Read>(&'a mut TrialReader<R>);
+
+impl<R: Read> Iterator for Samples<'_, R> {
+    type Item = Sample;
+
+    fn next(&mut self) -> Option<Sample> {
+        loop {
+            if let Ok(read) = self.0.next()? {
+                match read.message {
+                    LoggedMessage::Mocap(m) => return Some(Sample::Mocap(m)),
+                    LoggedMessage::Cmd(m) => return Some(Sample::Cmd(m)),
+                    LoggedMessage::State(m) => return Some(Sample::State(m)),
+                    LoggedMessage::Timing(m) => return Some(Sample::Timing(m)),
+                    LoggedMessage::Event(m) => return Some(Sample::Event(m)),
+                    LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) => {}
+                }
+            }
+        }
+    }
+}
+
+/// Metadata and attachments found at the head of a trial file (see the [module docs](self)).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TrialHead {
+    /// The file.
+    pub path: PathBuf,
+    /// Metadata records by name (`onav`, `parameters`).
+    pub metadata: Metadata,
+    /// Attachments (the logger attaches the stack config).
+    pub attachments: Vec<AttachedFile>,
+    /// What stopped the read before the first chunk of messages (a file cut short in its
+    /// head), if anything.
+    pub error: Option<String>,
+}
+
+impl TrialHead {
+    /// Reads the head of the file at `path`.
+    pub fn read(path: &Path) -> Result<TrialHead, ReadError> {
+        let file = File::open(path).map_err(|source| ReadError::Open {
+            path: path.to_owned(),
+            source,
+        })?;
+        TrialHead::from_source(file, path)
+    }
+
+    /// Reads the head of a file from any byte source (`path` names it).
+    pub fn from_source(source: impl Read, path: &Path) -> Result<TrialHead, ReadError> {
+        // The writer puts its schemas and channels in a first chunk, then the metadata and the
+        // attachment, then the chunks of messages: the head ends at the first chunk after a
+        // metadata record. Chunks are skipped whole, never decompressed.
+        let mut pump = Pump::new(
+            source,
+            LinearReaderOptions::default()
+                .with_emit_chunks(true)
+                .with_skip_end_magic(true),
+        );
+        let mut kept = Kept::default();
+        let mut error = None;
+        let mut records = 0usize;
+        while records < HEAD_RECORD_LIMIT {
+            let step = pump.next_record(|opcode, data| match opcode {
+                op::CHUNK if !kept.metadata.is_empty() => Ok(false),
+                op::DATA_END | op::FOOTER => Ok(false),
+                op::METADATA | op::ATTACHMENT => kept.keep(opcode, data).map(|_| true),
+                _ => Ok(true),
+            });
+            match step {
+                None | Some(Ok(Ok(false))) => break,
+                Some(Ok(Ok(true))) => records += 1,
+                Some(Err(e)) | Some(Ok(Err(e))) => {
+                    if records == 0 {
+                        return Err(ReadError::NotMcap {
+                            path: path.to_owned(),
+                            detail: e,
+                        });
+                    }
+                    error = Some(e);
+                    break;
+                }
+            }
+        }
+        Ok(TrialHead {
+            path: path.to_owned(),
+            metadata: kept.metadata,
+            attachments: kept.attachments,
+            error,
+        })
+    }
+
+    /// The `onav` metadata record (name, scenario, host, start time, writer options).
+    pub fn onav(&self) -> Option<&BTreeMap<String, String>> {
+        self.metadata.get("onav")
+    }
+
+    /// The attached stack config (the first attachment).
+    pub fn config(&self) -> Option<&AttachedFile> {
+        self.attachments.first()
+    }
+
+    /// The trial's name from the `onav` metadata, if recorded.
+    pub fn name(&self) -> Option<&str> {
+        self.onav().and_then(|m| m.get("name")).map(String::as_str)
+    }
+
+    /// When the trial started (`start_unix_ns` and `start_monotonic_ns`), if recorded.
+    pub fn start(&self) -> Option<TrialStart> {
+        let onav = self.onav()?;
+        let ns = |key: &str| onav.get(key).and_then(|v| v.parse::<u64>().ok());
+        Some(TrialStart {
+            unix_ns: ns("start_unix_ns")?,
+            monotonic_ns: ns("start_monotonic_ns")?,
+        })
+    }
+
+    /// The trial as it was described to the writer, for a copy of it: name (else
+    /// `default_name`), scenario, host, parameters, the attached config and the start time.
+    pub fn meta(&self, default_name: &str) -> TrialMeta {
+        let onav = self.onav();
+        let get = |k: &str| onav.and_then(|m| m.get(k)).cloned();
+        let mut meta = TrialMeta::new(self.name().unwrap_or(default_name));
+        if let Some(s) = get("scenario") {
+            meta.scenario = s;
+        }
+        if let Some(h) = get("host") {
+            meta.host = h;
+        }
+        meta.parameters = self.metadata.get("parameters").cloned().unwrap_or_default();
+        meta.config = self.config().cloned();
+        meta.start = self.start();
+        meta
+    }
+}
+
+/// A whole trial file, decoded (see [`read_trial`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Trial {
+    /// The file.
+    pub path: PathBuf,
+    /// `/onav/mocap/frames`, in file order.
+    pub frames: Vec<MocapFrame>,
+    /// `/onav/robot/cmd`.
+    pub cmds: Vec<DriveCommand>,
+    /// `/onav/control/state`.
+    pub states: Vec<NavState>,
+    /// `/onav/control/timing`.
+    pub timings: Vec<TickTiming>,
+    /// `/onav/trial/events`.
+    pub events: Vec<TrialEvent>,
+    /// `/cmd_vel`.
+    pub cmd_vel: Vec<Twist>,
+    /// `/tf`, one list of transforms per message.
+    pub tf: Vec<Vec<Transform>>,
+    /// Messages per channel ([`Channel::index`]).
+    pub counts: [u64; 7],
+    /// Metadata records by name (`onav`, `parameters`, `onav_counts`).
+    pub metadata: Metadata,
+    /// Attachments (the configuration).
+    pub attachments: Vec<AttachedFile>,
+    /// The file ended properly (summary, footer, end magic); false for an unfinished file.
+    pub complete: bool,
+    /// What ended the stream early, for an unfinished or damaged file.
+    pub error: Option<String>,
+    /// Messages that failed to decode (skipped).
+    pub undecodable: u64,
+}
+
+impl Trial {
+    /// Messages recovered, all channels.
+    pub fn messages(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+}
+
+/// Reads a whole trial file and decodes every message, streaming through it with a
+/// [`TrialReader`] of every channel, so an unfinished file gives every message of its closed
+/// chunks (see [`Trial::complete`] and [`Trial::error`]), plus its metadata and attachments.
+/// A file of which not one record reads is [`ReadError::NotMcap`].
+pub fn read_trial(path: &Path) -> Result<Trial, ReadError> {
+    let mut reader = TrialReader::open(path, Select::ALL)?;
+    let mut trial = Trial {
+        path: path.to_owned(),
+        ..Trial::default()
+    };
+    for read in reader.by_ref() {
+        match read.map(|r| r.message) {
+            Ok(LoggedMessage::Mocap(m)) => trial.frames.push(m),
+            Ok(LoggedMessage::Cmd(m)) => trial.cmds.push(m),
+            Ok(LoggedMessage::State(m)) => trial.states.push(m),
+            Ok(LoggedMessage::Timing(m)) => trial.timings.push(m),
+            Ok(LoggedMessage::Event(m)) => trial.events.push(m),
+            Ok(LoggedMessage::CmdVel(m)) => trial.cmd_vel.push(m),
+            Ok(LoggedMessage::Tf(m)) => trial.tf.push(m),
+            Err(e) => tracing::warn!("{}: {e}", path.display()),
+        }
+    }
+    let TrialReader { seen, .. } = reader;
+    if seen.records == 0 {
+        return Err(ReadError::NotMcap {
+            path: path.to_owned(),
+            detail: seen.recovery.error.unwrap_or_default(),
+        });
+    }
+    trial.metadata = seen.kept.metadata;
+    trial.attachments = seen.kept.attachments;
+    trial.counts = seen.recovery.counts;
+    trial.complete = seen.recovery.complete;
+    trial.error = seen.recovery.error;
+    trial.undecodable = seen.recovery.undecodable;
+    Ok(trial)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schema::tests::{sample_cmd, sample_frame, sample_state, sample_timing};
+    use crate::{TrialWriter, WriterOptions};
+
+    /// A finished trial of `n` ticks of every payload, in 4 KiB chunks, with a config attached.
+    fn finished_trial(dir: &Path, n: u64) -> PathBuf {
+        let cfg = dir.join("lab.toml");
+        std::fs::write(&cfg, "scenario = \"crossing\"\n[loop]\nrate_hz = 100\n").unwrap();
+        let meta = TrialMeta::new("crash").with_config_file(&cfg).unwrap();
+        let opts = WriterOptions {
+            chunk_size: 4096,
+            ..WriterOptions::default()
+        };
+        let mut w = TrialWriter::create(dir, &meta, &opts).unwrap();
+        for seq in 0..n {
+            w.write(&sample_frame(seq)).unwrap();
+            w.write(&sample_cmd(seq)).unwrap();
+            w.write(&sample_state(seq)).unwrap();
+            w.write(&sample_timing(seq)).unwrap();
+        }
+        w.finish().unwrap().path
+    }
+
+    #[test]
+    fn an_unfinished_file_yields_its_closed_chunks() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = finished_trial(dir.path(), 200);
+        let full = std::fs::read(&path).unwrap();
+        let all = read_trial(&path).unwrap().messages();
+        // Cut in the middle: everything of the chunks before the cut comes back.
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &full[..full.len() / 2]).unwrap();
+        let trial = read_trial(&cut).unwrap();
+        assert!(!trial.complete);
+        assert!(trial.error.is_some());
+        assert!(
+            trial.messages() > 0 && trial.messages() < all,
+            "{}",
+            trial.messages()
+        );
+        assert_eq!(trial.metadata["onav"]["name"], "crash");
+        assert_eq!(trial.attachments[0].name, "lab.toml");
+        for (i, frame) in trial.frames.iter().enumerate() {
+            assert_eq!(*frame, sample_frame(i as u64));
+        }
+        let mut reader = TrialReader::open(&cut, Select::ALL).unwrap();
+        let streamed = reader.by_ref().filter_map(Result::ok).count() as u64;
+        assert_eq!(streamed, trial.messages());
+        assert!(!reader.recovery().complete);
+        assert_eq!(
+            reader.recovery().to_string().split(' ').nth(1),
+            Some(&*streamed.to_string())
+        );
+    }
+
+    #[test]
+    fn a_selection_decodes_only_its_channels_and_counts_them_all() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = finished_trial(dir.path(), 50);
+        let mut reader = TrialReader::open(&path, Select::RESIM).unwrap();
+        let channels: Vec<Channel> = reader.by_ref().map(|m| m.unwrap().channel).collect();
+        assert_eq!(channels.len(), 150);
+        assert!(channels
+            .iter()
+            .all(|c| Select::RESIM.wants(*c) && !matches!(c, Channel::Tf | Channel::CmdVel)));
+        let recovery = reader.recovery();
+        assert!(recovery.complete);
+        assert_eq!(recovery.counts[Channel::Tf.index()], 50);
+        assert_eq!(recovery.counts[Channel::ControlTiming.index()], 50);
+        assert_eq!(recovery.messages(), 300);
+        assert_eq!(reader.metadata()["onav_counts"]["/tf.written"], "50");
+        // Samples: the payloads, in file order.
+        let mut reader =
+            TrialReader::open(&path, Select::NONE.with(Channel::ControlState)).unwrap();
+        let states: Vec<Sample> = reader.samples().collect();
+        assert_eq!(states[7], Sample::State(sample_state(7)));
+        assert_eq!(states.len(), 50);
+    }
+
+    #[test]
+    fn the_head_holds_the_metadata_and_config_and_keeps_the_start_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = finished_trial(dir.path(), 20);
+        let head = TrialHead::read(&path).unwrap();
+        assert_eq!(head.error, None);
+        assert_eq!(head.name(), Some("crash"));
+        assert_eq!(head.config().unwrap().name, "lab.toml");
+        assert!(
+            !head.metadata.contains_key("onav_counts"),
+            "the head stops before the chunks"
+        );
+        let meta = head.meta("x");
+        assert_eq!(meta.scenario, "crossing");
+        assert_eq!(meta.parameters["loop.rate_hz"], "100");
+        let start = meta.start.unwrap();
+        let onav = head.onav().unwrap();
+        assert_eq!(onav["start_unix_ns"], start.unix_ns.to_string());
+        assert_eq!(onav["start_monotonic_ns"], start.monotonic_ns.to_string());
+        // Not MCAP at all.
+        let junk = dir.path().join("junk.mcap");
+        std::fs::write(&junk, b"not an mcap file at all").unwrap();
+        assert!(matches!(
+            TrialHead::read(&junk),
+            Err(ReadError::NotMcap { .. })
+        ));
+        assert!(matches!(read_trial(&junk), Err(ReadError::NotMcap { .. })));
+    }
+}
