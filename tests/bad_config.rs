@@ -324,7 +324,41 @@ fn every_bounded_logger_flag_is_refused_by_name() {
             "/nonexistent/stack.toml",
         ),
         case("unknown flag", "--flush 100", "--flush"),
+        case(
+            "table file absent",
+            "--config-table /nonexistent/logger.toml",
+            "/nonexistent/logger.toml",
+        ),
     ];
+    // `--config-table` files, each refused naming the key.
+    let tables = [
+        ("table unknown key", "flush = 100\n", "logger.flush"),
+        (
+            "table value type",
+            "flush_ms = \"fast\"\n",
+            "logger.flush_ms",
+        ),
+        (
+            "table chunk bound",
+            "chunk_size = 1024\n",
+            "logger.chunk_size",
+        ),
+        (
+            "table queue bound",
+            "queue_capacity = 0\n",
+            "logger.queue_capacity",
+        ),
+        (
+            "table compression",
+            "compression = \"brotli\"\n",
+            "logger.compression",
+        ),
+    ];
+    let mut cases = cases;
+    for (i, (what, text, names)) in tables.into_iter().enumerate() {
+        let path = write_file(dir.path(), &format!("logger{i}.toml"), text);
+        cases.push(case(what, format!("--config-table {path}"), names));
+    }
     let mut failures = Vec::new();
     for c in &cases {
         let mut cmd = Command::new(bin("onav-logger"));
@@ -372,9 +406,14 @@ fn every_bounded_field_of_the_stack_file_is_refused_by_the_launcher_by_name() {
             "logger.flush_ms",
         ),
         case(
-            "logger flag bound",
-            format!("name = \"t\"\n[logger]\nchunk_kib = 1\n{lp}{ingest}"),
-            "--chunk-kib",
+            "logger field bound",
+            format!("name = \"t\"\n[logger]\nchunk_size = 1024\n{lp}{ingest}"),
+            "logger.chunk_size",
+        ),
+        case(
+            "logger key of the old flags",
+            format!("name = \"t\"\n[logger]\nchunk_kib = 128\n{lp}{ingest}"),
+            "logger.chunk_kib",
         ),
         case(
             "loop field bound",

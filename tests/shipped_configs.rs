@@ -19,6 +19,10 @@ fn every_shipped_stack_config_parses_in_every_process() {
         let loop_text = toml::to_string(&stack.loop_table).expect("loop table");
         onav_rt_loop::live::LoopConfig::from_toml_str(&loop_text)
             .unwrap_or_else(|e| panic!("{} [loop]: {e}", path.display()));
+        if let Some(logger) = &stack.logger {
+            onav_logger::LoggerTable::from_table(logger)
+                .unwrap_or_else(|e| panic!("{} [logger]: {e}", path.display()));
+        }
         if let Some(ingest) = &stack.ingest {
             let text = toml::to_string(ingest).expect("ingest table");
             onav_ingest::config::IngestConfig::from_toml_str(&text)

@@ -6,13 +6,16 @@
 //! line per channel. SIGINT/SIGTERM finish the current file; the exit code is 0, or 1 if the
 //! logger could not start, or 2 if a trial file could not be written completely.
 //!
+//! `--config-table FILE` reads the `[logger]` table (`onav_logger::LoggerTable`: the keys are
+//! the library's names, documented in its crate docs); the flags override its keys.
+//!
 //! `--recover FILE` rewrites a crashed trial file into a finished copy instead, printing
 //! `RECOVERED <copy> messages=N complete=BOOL` and the copy's counts.
 
 use anyhow::Context;
 use clap::Parser;
-use onav_logger::run::{run, LoggerConfig, LoggerEvent, DEFAULT_QUEUE_CAPACITY};
-use onav_logger::{Compression, TrialMeta, TrialSummary, WriterOptions};
+use onav_logger::run::{run, LoggerConfig, LoggerEvent};
+use onav_logger::{Compression, LoggerTable, TrialMeta, TrialSummary};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,21 +37,27 @@ struct Args {
     /// Scenario recorded in the metadata (default: the config's `scenario`, else the name).
     #[arg(long)]
     scenario: Option<String>,
-    /// Timed flush interval, ms (what a crash can lose at most).
-    #[arg(long, default_value_t = 100)]
-    flush_ms: u64,
-    /// Uncompressed chunk size target, KiB (64 to 256 recommended).
-    #[arg(long, default_value_t = 128)]
-    chunk_kib: u64,
-    /// Chunk compression: zstd, lz4 or none.
-    #[arg(long, default_value = "zstd", value_parser = parse_compression)]
-    compression: Compression,
-    /// Parent frame of the /tf transforms.
-    #[arg(long, default_value = "world")]
-    tf_frame: String,
-    /// Capacity of the queue between the bus and the disk, samples.
-    #[arg(long, default_value_t = DEFAULT_QUEUE_CAPACITY)]
-    queue: usize,
+    /// The `[logger]` table (chunk_size, flush_ms, compression, tf_frame_id, ros_channels,
+    /// queue_capacity; see the onav-logger crate docs); the flags below override it.
+    #[arg(long, value_name = "FILE")]
+    config_table: Option<PathBuf>,
+    /// Timed flush interval, ms (what a crash can lose at most) [table: flush_ms, default 100].
+    #[arg(long)]
+    flush_ms: Option<u64>,
+    /// Uncompressed chunk size target, KiB (64 to 256 recommended) [table: chunk_size in
+    /// bytes, default 128 KiB].
+    #[arg(long)]
+    chunk_kib: Option<u64>,
+    /// Chunk compression: zstd, lz4 or none [table: compression, default zstd].
+    #[arg(long, value_parser = parse_compression)]
+    compression: Option<Compression>,
+    /// Parent frame of the /tf transforms [table: tf_frame_id, default world].
+    #[arg(long)]
+    tf_frame: Option<String>,
+    /// Capacity of the queue between the bus and the disk, samples [table: queue_capacity,
+    /// default 4096].
+    #[arg(long)]
+    queue: Option<usize>,
     /// Instead of recording: rewrite what can be read of this (crashed) trial file into
     /// `<out>/<stem>-recovered.mcap` with a proper footer, print it, and exit.
     #[arg(long, value_name = "FILE")]
@@ -106,6 +115,41 @@ fn error_text(e: &anyhow::Error) -> String {
     text
 }
 
+/// The `[logger]` table of `--config-table` (validated, naming its keys), with the flags given
+/// on top (a refusal names the flag).
+fn logger_table(args: &Args) -> anyhow::Result<LoggerTable> {
+    let mut table = match &args.config_table {
+        Some(path) => LoggerTable::load(path)?,
+        None => LoggerTable::default(),
+    };
+    if let Some(ms) = args.flush_ms {
+        table.flush_ms = ms;
+    }
+    if let Some(kib) = args.chunk_kib {
+        table.chunk_size = kib.saturating_mul(1024);
+    }
+    if let Some(c) = args.compression {
+        table.compression = c;
+    }
+    if let Some(frame) = &args.tf_frame {
+        table.tf_frame_id = frame.clone();
+    }
+    if let Some(q) = args.queue {
+        table.queue_capacity = q;
+    }
+    table.validate().map_err(|e| {
+        let flag = match e.field {
+            "chunk_size" if args.chunk_kib.is_some() => "--chunk-kib".to_owned(),
+            "flush_ms" if args.flush_ms.is_some() => "--flush-ms".to_owned(),
+            "tf_frame_id" if args.tf_frame.is_some() => "--tf-frame".to_owned(),
+            "queue_capacity" if args.queue.is_some() => "--queue".to_owned(),
+            other => format!("logger.{other}"),
+        };
+        anyhow::anyhow!("{flag}: {}", e.reason)
+    })?;
+    Ok(table)
+}
+
 /// Ok(true) when every trial file was written completely.
 fn real_main() -> anyhow::Result<bool> {
     let args = Args::parse();
@@ -144,28 +188,7 @@ fn real_main() -> anyhow::Result<bool> {
     if let Some(scenario) = &args.scenario {
         meta.scenario = scenario.clone();
     }
-    let mut config = LoggerConfig::new(args.out.clone(), meta);
-    config.writer = WriterOptions {
-        chunk_size: args.chunk_kib.saturating_mul(1024),
-        flush_ms: args.flush_ms,
-        compression: args.compression,
-        tf_frame_id: args.tf_frame.clone(),
-        ros_channels: true,
-    };
-    // Name the flag the user gave, not the option behind it.
-    config.writer.validate().map_err(|e| {
-        let flag = match e.field {
-            "chunk_size" => "--chunk-kib",
-            "flush_ms" => "--flush-ms",
-            "tf_frame_id" => "--tf-frame",
-            other => other,
-        };
-        anyhow::anyhow!("{flag}: {}", e.reason)
-    })?;
-    if args.queue == 0 {
-        anyhow::bail!("--queue: must be at least 1 sample");
-    }
-    config.queue_capacity = args.queue;
+    let config = LoggerConfig::new(args.out.clone(), meta).with_table(&logger_table(&args)?);
 
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();

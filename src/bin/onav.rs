@@ -50,29 +50,16 @@ fn write_table(dir: &Path, name: &str, table: &toml::Table) -> Result<PathBuf> {
     Ok(path)
 }
 
-/// The `[logger]` table as onav-logger flags; an unknown key is refused by name.
-fn logger_flags(table: &toml::Table) -> Result<Vec<String>> {
-    const KEYS: [(&str, &str); 5] = [
-        ("flush_ms", "--flush-ms"),
-        ("chunk_kib", "--chunk-kib"),
-        ("compression", "--compression"),
-        ("tf_frame", "--tf-frame"),
-        ("queue", "--queue"),
-    ];
-    let mut flags = Vec::new();
-    for (key, value) in table {
-        let Some((_, flag)) = KEYS.iter().find(|(k, _)| k == key) else {
-            bail!("logger.{key}: unknown key (known: flush_ms, chunk_kib, compression, tf_frame, queue)");
-        };
-        let text = match value {
-            toml::Value::String(s) => s.clone(),
-            toml::Value::Integer(i) => i.to_string(),
-            other => bail!("logger.{key}: {other} is not a string or an integer"),
-        };
-        flags.push(flag.to_string());
-        flags.push(text);
-    }
-    Ok(flags)
+/// The `[logger]` table as onav-logger flags: checked here by the logger's own table type (a
+/// bad key is refused by name before anything starts), written to `dir/logger.toml` and passed
+/// with `--config-table`.
+fn logger_flags(dir: &Path, table: &toml::Table) -> Result<Vec<String>> {
+    onav_logger::LoggerTable::from_table(table)?;
+    let path = write_table(dir, "logger", table)?;
+    Ok(vec![
+        "--config-table".into(),
+        path.to_string_lossy().into_owned(),
+    ])
 }
 
 fn main() -> Result<()> {
@@ -167,7 +154,7 @@ fn run(
             args.push("--scenario".into());
             args.push(scenario.to_string());
         }
-        args.extend(logger_flags(table)?);
+        args.extend(logger_flags(&run_dir, table)?);
         specs.push(ProcessSpec {
             name: "logger",
             program: exe("onav-logger"),
