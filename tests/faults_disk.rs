@@ -1,5 +1,6 @@
 //! The logger against a bad disk (DESIGN.md sections 7 and 11): a filesystem that fills up
-//! mid-trial (a 1 MiB tmpfs the test mounts) and a folder it cannot write (a read-only tmpfs).
+//! mid-trial (a 1 MiB tmpfs the test mounts), one that is full when the footer is written, and
+//! a folder it cannot write (a read-only tmpfs).
 //! The logger says so clearly and counts, per channel, what it could not record; the loop does
 //! not notice. Mounting needs root (as here and in CI); every mount is unmounted whatever happens.
 
@@ -235,6 +236,93 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
     let read = reader.by_ref().filter(|m| m.is_ok()).count();
     assert!(read > 0, "nothing readable in the failed file");
     eprintln!("disk full: {read} messages readable; {}", counts.join("; "));
+}
+
+/// Writes `path` in 4 KiB blocks until the filesystem is full.
+fn fill_up(path: &Path) {
+    use std::io::Write;
+    let mut file = std::fs::File::create(path).expect("filler");
+    let block = [0xABu8; 4096];
+    while file.write_all(&block).is_ok() {}
+    let _ = file.sync_all();
+}
+
+#[test]
+fn a_footer_the_full_disk_refuses_fails_the_logger_naming_the_os_error() {
+    let prefix = Prefix::new("diskfooter");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mnt = Tmpfs::mount(&dir.path().join("footer"), "size=1m");
+    // Nothing reaches the disk between the file's head (on disk at READY) and the end of the
+    // trial: no timed flush within the test, one open chunk far larger than the trial,
+    // uncompressed, so the end writes the whole trial (about 100 KB, beyond any page's slack).
+    let mut logger = Proc::spawn(
+        "logger",
+        &bin("onav-logger"),
+        &[
+            "--out",
+            &mnt.0.to_string_lossy(),
+            "--name",
+            "footer",
+            "--flush-ms",
+            "60000",
+            "--chunk-kib",
+            "16384",
+            "--compression",
+            "none",
+        ],
+        prefix.as_str(),
+    );
+    fill_up(&mnt.0.join("filler"));
+    let bus = onav_bus::ipc::Bus::open_with_prefix("footer-test", prefix.as_str()).expect("bus");
+    let mut frames = bus.mocap_publisher().expect("publisher");
+    let mut states = bus.state_publisher().expect("publisher");
+    let start = Instant::now();
+    for k in 0..200u64 {
+        frames.publish(&mut lab_frame(1)).expect("publish");
+        states
+            .publish(&mut onav_bus::NavState {
+                tick: k,
+                ..onav_bus::NavState::default()
+            })
+            .expect("publish");
+        // A publisher's pace (1 kHz), not a synchronisation.
+        let next = start + Duration::from_millis(k + 1);
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+
+    let status = logger.interrupt(WAIT);
+    let stdout = logger.stdout.text();
+    let stderr = logger.stderr.text();
+    assert_eq!(
+        status.code(),
+        Some(2),
+        "the footer could not be written: the file is incomplete\n{stdout}\n{stderr}"
+    );
+    assert!(stdout.contains("FAILED "), "{stdout}");
+    assert!(!stdout.contains("FINISHED "), "{stdout}");
+    assert!(stderr.contains("No space left on device"), "{stderr}");
+    assert!(stderr.contains("the trial file is incomplete"), "{stderr}");
+    assert!(stderr.contains(&*mnt.0.to_string_lossy()), "{stderr}");
+    // Only the end failed: every message was accepted, none counted lost.
+    assert!(!stderr.contains("counted lost"), "{stderr}");
+    let counts: Vec<String> = logger
+        .stdout
+        .all()
+        .into_iter()
+        .filter(|l| l.starts_with("COUNTS "))
+        .collect();
+    assert_eq!(counts.len(), 7, "{stdout}");
+    assert!(
+        counts.iter().all(|l| field(l, "lost") == Some(0)),
+        "{counts:?}"
+    );
+    let written = |topic: &str| {
+        counts
+            .iter()
+            .find(|l| l.split_whitespace().nth(1) == Some(topic))
+            .and_then(|l| field(l, "written"))
+    };
+    assert!(written("/onav/control/state") > Some(100), "{counts:?}");
 }
 
 #[test]

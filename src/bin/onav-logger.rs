@@ -3,8 +3,10 @@
 //!
 //! Prints `READY` once its subscribers are open and the first file exists, then for each file
 //! it finishes `FINISHED <path>` and one `COUNTS <topic> written=N drops=N restarts=N lost=N`
-//! line per channel. SIGINT/SIGTERM finish the current file; the exit code is 0, or 1 if the
-//! logger could not start, or 2 if a trial file could not be written completely.
+//! line per channel (`FAILED <path>` and its counts for a file that could not be written
+//! completely). SIGINT/SIGTERM finish the current file; the exit code is 0, or 1 if the logger
+//! could not start, or 2 if a trial file could not be written completely (a write failed, or
+//! its footer could not be written: the OS error is on stderr).
 //!
 //! `--config-table FILE` reads the `[logger]` table (`onav_logger::LoggerTable`: the keys are
 //! the library's names, documented in its crate docs); the flags override its keys.
@@ -206,7 +208,10 @@ fn real_main() -> anyhow::Result<bool> {
         LoggerEvent::Opened { path } => tracing::info!("new trial file {}", path.display()),
         LoggerEvent::Finished(summary) => print_summary("FINISHED", &summary),
         LoggerEvent::Failed(e) => {
-            tracing::error!("{}", e.error);
+            // The footer could not be written (disk full at the end), or an earlier write
+            // failed: either way the file is incomplete, and the exit code says so.
+            all_complete = false;
+            tracing::error!("{}: the trial file is incomplete", e.error);
             print_summary("FAILED", &e.summary);
         }
         LoggerEvent::WriteFailed(e) => {
