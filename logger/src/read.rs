@@ -17,9 +17,12 @@
 //! - [`read_trial`]: a whole file decoded into a [`Trial`], on a [`TrialReader`] of every
 //!   channel.
 //!
-//! Every message is decoded by the schema module's [`LoggedMessage::decode`] (the codec the
-//! writer encodes with), so reader and writer cannot drift apart.
+//! Every message is decoded by the schema module's codec, the one the writer encodes with
+//! ([`LoggedMessage::decode`]; for [`TrialReader::samples`], a payload's
+//! [`Logged::decode_cdr`] straight into a [`Sample`]), so reader and writer cannot drift
+//! apart.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufReader, Read};
@@ -30,7 +33,7 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOp
 use onav_bus::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
 
 use crate::meta::{AttachedFile, TrialMeta, TrialStart};
-use crate::schema::{Channel, DecodeError, LoggedMessage, Sample, Transform, Twist};
+use crate::schema::{Channel, DecodeError, Logged, LoggedMessage, Sample, Transform, Twist};
 
 /// The longest record a reader takes in, bytes: far above the largest chunk the writer makes
 /// (16 MiB), and what bounds the memory a damaged length field can ask for.
@@ -273,14 +276,17 @@ struct Seen {
     kept: Kept,
 }
 
+/// A message of a selected channel, not yet decoded: its channel, header and CDR data.
+struct Selected<'a> {
+    channel: Channel,
+    header: mcap::records::MessageHeader,
+    data: &'a [u8],
+}
+
 impl Seen {
-    /// One record: a message of a selected channel comes out, decoded or as its decode error;
-    /// everything else is noted. Err: a record that does not parse.
-    fn take(
-        &mut self,
-        opcode: u8,
-        data: &[u8],
-    ) -> Result<Option<Result<ReadMessage, ReadError>>, String> {
+    /// Notes one record (channels, metadata, attachments, counts) and hands back the message
+    /// it is if its channel is selected. Err: a record that does not parse.
+    fn select<'a>(&mut self, opcode: u8, data: &'a [u8]) -> Result<Option<Selected<'a>>, String> {
         self.records += 1;
         match opcode {
             op::MESSAGE => {}
@@ -302,8 +308,11 @@ impl Seen {
             }
             _ => return Ok(None),
         }
-        let Record::Message { header, data } =
-            mcap::parse_record(opcode, data).map_err(|e| e.to_string())?
+        // A message parsed from a borrowed body borrows its data from it.
+        let Record::Message {
+            header,
+            data: Cow::Borrowed(data),
+        } = mcap::parse_record(opcode, data).map_err(|e| e.to_string())?
         else {
             return Ok(None);
         };
@@ -320,26 +329,100 @@ impl Seen {
             self.recovery.counts[channel.index()] += 1;
             return Ok(None);
         }
-        Ok(Some(match LoggedMessage::decode(channel, &data) {
-            Ok(message) => {
-                self.recovery.counts[channel.index()] += 1;
-                Ok(ReadMessage {
-                    channel,
-                    sequence: header.sequence,
-                    log_time: header.log_time,
-                    publish_time: header.publish_time,
-                    message,
-                })
+        Ok(Some(Selected {
+            channel,
+            header,
+            data,
+        }))
+    }
+
+    /// Counts a message decoded or not.
+    fn decoded<T>(
+        &mut self,
+        m: &Selected<'_>,
+        decoded: Result<T, DecodeError>,
+    ) -> Result<T, ReadError> {
+        match decoded {
+            Ok(t) => {
+                self.recovery.counts[m.channel.index()] += 1;
+                Ok(t)
             }
             Err(source) => {
                 self.recovery.undecodable += 1;
                 Err(ReadError::Decode {
-                    channel,
-                    sequence: header.sequence,
+                    channel: m.channel,
+                    sequence: m.header.sequence,
                     source,
                 })
             }
-        }))
+        }
+    }
+
+    /// One record; a message of a selected channel comes out in `out`, decoded (or as its
+    /// decode error).
+    fn message(
+        &mut self,
+        opcode: u8,
+        data: &[u8],
+        out: &mut Option<Result<ReadMessage, ReadError>>,
+    ) -> Result<(), String> {
+        let Some(m) = self.select(opcode, data)? else {
+            return Ok(());
+        };
+        let decoded = LoggedMessage::decode(m.channel, m.data).map(|message| ReadMessage {
+            channel: m.channel,
+            sequence: m.header.sequence,
+            log_time: m.header.log_time,
+            publish_time: m.header.publish_time,
+            message,
+        });
+        *out = Some(self.decoded(&m, decoded));
+        Ok(())
+    }
+
+    /// One record; a bus payload of a selected channel comes out in `out`, decoded straight
+    /// into a [`Sample`] (a frame is 3 KB: no detour through [`ReadMessage`]); one that does
+    /// not decode is counted undecodable and skipped, `/tf` and `/cmd_vel` are counted and
+    /// skipped.
+    fn sample(&mut self, opcode: u8, data: &[u8], out: &mut Option<Sample>) -> Result<(), String> {
+        let Some(m) = self.select(opcode, data)? else {
+            return Ok(());
+        };
+        match m.channel {
+            Channel::MocapFrames => {
+                self.put(&m, MocapFrame::decode_cdr(m.data), Sample::Mocap, out)
+            }
+            Channel::RobotCmd => self.put(&m, DriveCommand::decode_cdr(m.data), Sample::Cmd, out),
+            Channel::ControlState => self.put(&m, NavState::decode_cdr(m.data), Sample::State, out),
+            Channel::ControlTiming => {
+                self.put(&m, TickTiming::decode_cdr(m.data), Sample::Timing, out)
+            }
+            Channel::TrialEvents => {
+                self.put(&m, TrialEvent::decode_cdr(m.data), Sample::Event, out)
+            }
+            Channel::CmdVel | Channel::Tf => self.recovery.counts[m.channel.index()] += 1,
+        }
+        Ok(())
+    }
+
+    /// Puts a decoded payload in `out` as a [`Sample`], counted, or counts it undecodable.
+    /// (Inlined so that a 3 KB frame is copied once, into `out`: resim reads about a thousand
+    /// frames per second of trial.)
+    #[inline(always)]
+    fn put<M>(
+        &mut self,
+        m: &Selected<'_>,
+        decoded: Result<M, DecodeError>,
+        wrap: fn(M) -> Sample,
+        out: &mut Option<Sample>,
+    ) {
+        match decoded {
+            Ok(payload) => {
+                self.recovery.counts[m.channel.index()] += 1;
+                *out = Some(wrap(payload));
+            }
+            Err(_) => self.recovery.undecodable += 1,
+        }
     }
 }
 
@@ -411,15 +494,20 @@ impl<R: Read> TrialReader<R> {
     }
 }
 
-impl<R: Read> Iterator for TrialReader<R> {
-    type Item = Result<ReadMessage, ReadError>;
-
-    fn next(&mut self) -> Option<Self::Item> {
+impl<R: Read> TrialReader<R> {
+    /// Reads records until `take` puts something in its slot; None at the end of the stream.
+    /// (A slot, not a return value: a frame is 3 KB, and moving it up through the layers of
+    /// options and results for every record would copy it for every record.)
+    fn step<T>(
+        &mut self,
+        take: impl Fn(&mut Seen, u8, &[u8], &mut Option<T>) -> Result<(), String>,
+    ) -> Option<T> {
+        let mut out = None;
         while !self.done {
             let seen = &mut self.seen;
             match self
                 .pump
-                .next_record(|opcode, data| seen.take(opcode, data))
+                .next_record(|opcode, data| take(seen, opcode, data, &mut out))
             {
                 None => {
                     self.done = true;
@@ -429,11 +517,22 @@ impl<R: Read> Iterator for TrialReader<R> {
                     self.done = true;
                     self.seen.recovery.error = Some(e);
                 }
-                Some(Ok(Ok(Some(item)))) => return Some(item),
-                Some(Ok(Ok(None))) => {}
+                Some(Ok(Ok(()))) => {
+                    if out.is_some() {
+                        return out;
+                    }
+                }
             }
         }
         None
+    }
+}
+
+impl<R: Read> Iterator for TrialReader<R> {
+    type Item = Result<ReadMessage, ReadError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        self.step(Seen::message)
     }
 }
 
@@ -444,18 +543,7 @@ impl<R: Read> Iterator for Samples<'_, R> {
     type Item = Sample;
 
     fn next(&mut self) -> Option<Sample> {
-        loop {
-            if let Ok(read) = self.0.next()? {
-                match read.message {
-                    LoggedMessage::Mocap(m) => return Some(Sample::Mocap(m)),
-                    LoggedMessage::Cmd(m) => return Some(Sample::Cmd(m)),
-                    LoggedMessage::State(m) => return Some(Sample::State(m)),
-                    LoggedMessage::Timing(m) => return Some(Sample::Timing(m)),
-                    LoggedMessage::Event(m) => return Some(Sample::Event(m)),
-                    LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) => {}
-                }
-            }
-        }
+        self.0.step(Seen::sample)
     }
 }
 
