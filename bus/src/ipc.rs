@@ -41,13 +41,23 @@
 //! (2 kHz mocap, 1 kHz loop). iceoryx2's own log is quiet (errors only) unless `IOX2_LOG_LEVEL`
 //! or an `iceoryx2=LEVEL` directive in `RUST_LOG` asks for more.
 //!
+//! **Service types.** [`Bus`], [`Publisher`] and [`Subscriber`] are generic over the iceoryx2
+//! service type `S`, as iceoryx2's own ports are. The default, [`IpcService`], is what every
+//! process uses: shared memory in `/dev/shm`, seen by every process under the same prefix
+//! ([`Bus::open`], [`Bus::open_with_prefix`]). [`LocalService`] is the same ports on heap memory
+//! of one process ([`Bus::open_local`]): tests of the bus's logic, or of a process body driven
+//! from a test, run on it without touching `/dev/shm`, and leave nothing behind if they crash.
+//! Only what crosses processes needs [`IpcService`]. The QoS, seq and gap accounting and the
+//! wake-ups are the same code for both.
+//!
 //! ```
 //! use onav_bus::ipc::Bus;
 //! use onav_bus::DriveCommand;
 //! use std::time::Duration;
 //!
+//! // In-process (nothing in /dev/shm); `Bus::open_with_prefix` is the same across processes.
 //! let prefix = format!("onav_doc_{}_", std::process::id());
-//! let bus = Bus::open_with_prefix("doc", &prefix)?;
+//! let bus = Bus::open_local("doc", &prefix)?;
 //! let mut publisher = bus.cmd_publisher()?;
 //! let mut subscriber = bus.cmd_subscriber()?;
 //! let mut command = DriveCommand::default();
@@ -71,10 +81,15 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 pub use iceoryx2::prelude::{CallbackProgression, WaitSet, WaitSetAttachmentId, WaitSetGuard};
-/// The iceoryx2 service type every onav port uses (inter-process).
+pub use iceoryx2::service::Service;
+/// The iceoryx2 service type of every onav process: inter-process, in shared memory (the
+/// default type parameter of [`Bus`], [`Publisher`] and [`Subscriber`]).
 pub type IpcService = iceoryx2::service::ipc::Service;
-/// A received sample of `T`, still in shared memory (released when dropped).
-type ReceivedSample<T> = iceoryx2::sample::Sample<IpcService, T, ()>;
+/// The in-process iceoryx2 service type: the same ports on heap memory, no `/dev/shm` (tests of
+/// the bus's own logic, and of a process body driven in one test process).
+pub type LocalService = iceoryx2::service::local::Service;
+/// A received sample of `T`, still in (shared) memory (released when dropped).
+type ReceivedSample<S, T> = iceoryx2::sample::Sample<S, T, ()>;
 
 use crate::clock::monotonic_ns;
 use crate::payload::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
@@ -368,24 +383,31 @@ pub fn run_prefix() -> String {
     }
 }
 
-/// A fresh WaitSet (signal handling left to the process) to attach [`Subscriber::listener`]s to.
+/// A fresh inter-process WaitSet (signal handling left to the process) to attach
+/// [`Subscriber::listener`]s to; [`Bus::waitset`] makes one of any bus's service type.
 pub fn waitset() -> Result<WaitSet<IpcService>, BusError> {
+    waitset_of::<IpcService>()
+}
+
+/// A fresh WaitSet of service type `S` (signal handling left to the process).
+fn waitset_of<S: Service>() -> Result<WaitSet<S>, BusError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<IpcService>()
+        .create::<S>()
         .map_err(|e| BusError::WaitSetCreate {
             detail: e.to_string(),
         })
 }
 
-/// One process's handle on the bus: an iceoryx2 node under the run's prefix.
-pub struct Bus {
-    node: Node<IpcService>,
+/// One process's handle on the bus: an iceoryx2 node under the run's prefix, of service type
+/// `S` (inter-process unless a test asks for [`LocalService`]).
+pub struct Bus<S: Service = IpcService> {
+    node: Node<S>,
     prefix: String,
     dead_nodes_cleaned: u64,
 }
 
-impl Debug for Bus {
+impl<S: Service> Debug for Bus<S> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Bus")
             .field("node", &self.node.name())
@@ -395,6 +417,7 @@ impl Debug for Bus {
     }
 }
 
+/// The inter-process bus every onav process opens.
 impl Bus {
     /// Node `name` under the prefix from [`PREFIX_ENV`] ([`DEFAULT_PREFIX`] when unset); dead
     /// nodes are cleaned at open.
@@ -404,6 +427,24 @@ impl Bus {
 
     /// Node `name` under an explicit prefix (tests use a unique one each).
     pub fn open_with_prefix(name: &str, prefix: &str) -> Result<Bus, BusError> {
+        Bus::open_as(name, prefix)
+    }
+}
+
+/// The in-process bus: nothing in `/dev/shm`, nothing another process can see.
+impl Bus<LocalService> {
+    /// Node `name` of the in-process bus under `prefix` (which keeps the threads of one test
+    /// process apart, as it keeps processes apart on the inter-process bus).
+    pub fn open_local(name: &str, prefix: &str) -> Result<Bus<LocalService>, BusError> {
+        Bus::open_as(name, prefix)
+    }
+}
+
+impl<S: Service> Bus<S> {
+    /// Node `name` under `prefix` on service type `S` (`Bus::<LocalService>::open_as`, or in
+    /// code generic over the service type); [`Bus::open_with_prefix`] and [`Bus::open_local`]
+    /// are this for the two service types.
+    pub fn open_as(name: &str, prefix: &str) -> Result<Bus<S>, BusError> {
         quiet_iceoryx2_log();
         let config = config_for(prefix)?;
         let node_name = NodeName::new(name).map_err(|e| BusError::InvalidNodeName {
@@ -414,7 +455,7 @@ impl Bus {
             .name(&node_name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<IpcService>()
+            .create::<S>()
             .map_err(|e| BusError::NodeCreate {
                 name: name.to_string(),
                 prefix: prefix.to_string(),
@@ -423,7 +464,7 @@ impl Bus {
         // Creation already cleaned dead nodes once; a second pass counts what is left and
         // catches nodes that died while we were starting.
         let mut dead = 0u64;
-        let _ = Node::<IpcService>::list(&config, |state| {
+        let _ = Node::<S>::list(&config, |state| {
             if let NodeState::Dead(view) = state {
                 if view.try_remove_stale_resources().is_ok() {
                     dead += 1;
@@ -450,11 +491,17 @@ impl Bus {
 
     /// The underlying iceoryx2 node (for services this module does not define; there should be
     /// none on the onav bus).
-    pub fn node(&self) -> &Node<IpcService> {
+    pub fn node(&self) -> &Node<S> {
         &self.node
     }
 
-    fn open_service<T: Payload>(&self) -> Result<Ports<T>, BusError> {
+    /// A fresh WaitSet of this bus's service type (signal handling left to the process) to
+    /// attach [`Subscriber::listener`]s to.
+    pub fn waitset(&self) -> Result<WaitSet<S>, BusError> {
+        waitset_of::<S>()
+    }
+
+    fn open_service<T: Payload>(&self) -> Result<Ports<S, T>, BusError> {
         let qos = T::QOS;
         let name = ServiceName::new(T::SERVICE).map_err(|e| BusError::InvalidServiceName {
             service: T::SERVICE.to_string(),
@@ -498,7 +545,7 @@ impl Bus {
     }
 
     /// A publisher of `T` on its service (generic form of the per-service functions).
-    pub fn publisher<T: Payload>(&self) -> Result<Publisher<T>, BusError> {
+    pub fn publisher<T: Payload>(&self) -> Result<Publisher<T, S>, BusError> {
         let ports = self.open_service::<T>()?;
         let port =
             ports
@@ -532,7 +579,7 @@ impl Bus {
 
     /// A subscriber of `T` on its service (generic form of the per-service functions), with
     /// the service's full buffer and history.
-    pub fn subscriber<T: Payload>(&self) -> Result<Subscriber<T>, BusError> {
+    pub fn subscriber<T: Payload>(&self) -> Result<Subscriber<T, S>, BusError> {
         let ports = self.open_service::<T>()?;
         let port = ports
             .pubsub
@@ -564,63 +611,63 @@ impl Bus {
     }
 
     /// Publisher of [`MocapFrame`]s on `onav/mocap/frames`.
-    pub fn mocap_publisher(&self) -> Result<Publisher<MocapFrame>, BusError> {
+    pub fn mocap_publisher(&self) -> Result<Publisher<MocapFrame, S>, BusError> {
         self.publisher()
     }
     /// Subscriber of [`MocapFrame`]s on `onav/mocap/frames`.
-    pub fn mocap_subscriber(&self) -> Result<Subscriber<MocapFrame>, BusError> {
+    pub fn mocap_subscriber(&self) -> Result<Subscriber<MocapFrame, S>, BusError> {
         self.subscriber()
     }
     /// Publisher of [`DriveCommand`]s on `onav/robot/cmd`.
-    pub fn cmd_publisher(&self) -> Result<Publisher<DriveCommand>, BusError> {
+    pub fn cmd_publisher(&self) -> Result<Publisher<DriveCommand, S>, BusError> {
         self.publisher()
     }
     /// Subscriber of [`DriveCommand`]s on `onav/robot/cmd`.
-    pub fn cmd_subscriber(&self) -> Result<Subscriber<DriveCommand>, BusError> {
+    pub fn cmd_subscriber(&self) -> Result<Subscriber<DriveCommand, S>, BusError> {
         self.subscriber()
     }
     /// Publisher of [`NavState`]s on `onav/control/state`.
-    pub fn state_publisher(&self) -> Result<Publisher<NavState>, BusError> {
+    pub fn state_publisher(&self) -> Result<Publisher<NavState, S>, BusError> {
         self.publisher()
     }
     /// Subscriber of [`NavState`]s on `onav/control/state`.
-    pub fn state_subscriber(&self) -> Result<Subscriber<NavState>, BusError> {
+    pub fn state_subscriber(&self) -> Result<Subscriber<NavState, S>, BusError> {
         self.subscriber()
     }
     /// Publisher of [`TickTiming`]s on `onav/control/timing`.
-    pub fn timing_publisher(&self) -> Result<Publisher<TickTiming>, BusError> {
+    pub fn timing_publisher(&self) -> Result<Publisher<TickTiming, S>, BusError> {
         self.publisher()
     }
     /// Subscriber of [`TickTiming`]s on `onav/control/timing`.
-    pub fn timing_subscriber(&self) -> Result<Subscriber<TickTiming>, BusError> {
+    pub fn timing_subscriber(&self) -> Result<Subscriber<TickTiming, S>, BusError> {
         self.subscriber()
     }
     /// Publisher of [`TrialEvent`]s on `onav/trial/events`.
-    pub fn events_publisher(&self) -> Result<Publisher<TrialEvent>, BusError> {
+    pub fn events_publisher(&self) -> Result<Publisher<TrialEvent, S>, BusError> {
         self.publisher()
     }
     /// Subscriber of [`TrialEvent`]s on `onav/trial/events`.
-    pub fn events_subscriber(&self) -> Result<Subscriber<TrialEvent>, BusError> {
+    pub fn events_subscriber(&self) -> Result<Subscriber<TrialEvent, S>, BusError> {
         self.subscriber()
     }
 }
 
 /// The two services behind one payload, kept open as long as a port uses them.
-struct Ports<T: Payload> {
-    pubsub: publish_subscribe::PortFactory<IpcService, T, ()>,
-    event: event::PortFactory<IpcService>,
+struct Ports<S: Service, T: Payload> {
+    pubsub: publish_subscribe::PortFactory<S, T, ()>,
+    event: event::PortFactory<S>,
 }
 
 /// A publisher of one payload type; numbers its samples and wakes sleeping readers.
-pub struct Publisher<T: Payload> {
-    port: iceoryx2::port::publisher::Publisher<IpcService, T, ()>,
-    notifier: Notifier<IpcService>,
+pub struct Publisher<T: Payload, S: Service = IpcService> {
+    port: iceoryx2::port::publisher::Publisher<S, T, ()>,
+    notifier: Notifier<S>,
     next_seq: u64,
     notify_failures: u64,
-    _ports: Ports<T>,
+    _ports: Ports<S, T>,
 }
 
-impl<T: Payload> Debug for Publisher<T> {
+impl<T: Payload, S: Service> Debug for Publisher<T, S> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Publisher")
             .field("service", &T::SERVICE)
@@ -629,7 +676,7 @@ impl<T: Payload> Debug for Publisher<T> {
     }
 }
 
-impl<T: Payload> Publisher<T> {
+impl<T: Payload, S: Service> Publisher<T, S> {
     /// Sets seq (per publisher, from 0, no gaps) and the publish stamp (CLOCK_MONOTONIC now),
     /// sends (never blocks: safe overflow), then notifies the service's event so sleeping
     /// readers wake. Returns the seq. A failed notification is counted
@@ -685,17 +732,17 @@ struct Track {
 }
 
 /// A subscriber of one payload type; counts seq gaps per publisher.
-pub struct Subscriber<T: Payload> {
-    port: iceoryx2::port::subscriber::Subscriber<IpcService, T, ()>,
-    listener: Listener<IpcService>,
+pub struct Subscriber<T: Payload, S: Service = IpcService> {
+    port: iceoryx2::port::subscriber::Subscriber<S, T, ()>,
+    listener: Listener<S>,
     tracks: [Option<Track>; MAX_TRACKED_PUBLISHERS],
     use_clock: u64,
     gaps: u64,
     received: u64,
-    _ports: Ports<T>,
+    _ports: Ports<S, T>,
 }
 
-impl<T: Payload> Debug for Subscriber<T> {
+impl<T: Payload, S: Service> Debug for Subscriber<T, S> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Subscriber")
             .field("service", &T::SERVICE)
@@ -705,11 +752,11 @@ impl<T: Payload> Debug for Subscriber<T> {
     }
 }
 
-impl<T: Payload> Subscriber<T> {
+impl<T: Payload, S: Service> Subscriber<T, S> {
     /// Takes the next sample off the buffer (if any), counting it and its seq gap; the sample
     /// stays in shared memory until dropped, so a caller copies the payload at most once.
     #[inline]
-    fn receive_sample(&mut self) -> Result<Option<ReceivedSample<T>>, BusError> {
+    fn receive_sample(&mut self) -> Result<Option<ReceivedSample<S, T>>, BusError> {
         let sample = self.port.receive().map_err(|e| BusError::Receive {
             service: T::SERVICE,
             detail: e.to_string(),
@@ -778,7 +825,7 @@ impl<T: Payload> Subscriber<T> {
     /// the buffer empty: iceoryx2 0.10 has no cheaper way to know ([`Subscriber::has_samples`]
     /// takes the same locks as a receive).
     #[inline]
-    fn newest_sample(&mut self) -> Result<Option<ReceivedSample<T>>, BusError> {
+    fn newest_sample(&mut self) -> Result<Option<ReceivedSample<S, T>>, BusError> {
         let mut newest = None;
         while let Some(sample) = self.receive_sample()? {
             // Assigning drops (releases) the previous newest.
@@ -843,7 +890,7 @@ impl<T: Payload> Subscriber<T> {
     /// The event listener that wakes on every publish, to attach to a [`WaitSet`]
     /// (`waitset.attach_notification(subscriber.listener())`); after a wake, call
     /// [`Subscriber::take_notifications`] and then receive.
-    pub fn listener(&self) -> &Listener<IpcService> {
+    pub fn listener(&self) -> &Listener<S> {
         &self.listener
     }
 

@@ -19,7 +19,9 @@
 pub mod ipc;
 pub mod payload;
 
-pub use ipc::{Bus, BusError, Payload, Publisher, Subscriber, PREFIX_ENV};
+pub use ipc::{
+    Bus, BusError, IpcService, LocalService, Payload, Publisher, Subscriber, PREFIX_ENV,
+};
 pub use onav_rt::clock;
 pub use onav_rt::monotonic_ns;
 pub use payload::*;

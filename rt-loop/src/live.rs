@@ -31,6 +31,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use nalgebra::Vector2;
+use onav_bus::ipc::{IpcService, Service};
 use onav_bus::{
     monotonic_ns, Bus, BusError, DriveCommand, DriveMode, MocapFrame, NavState, Origin, Publisher,
     Subscriber, TickTiming, TrialEvent, TrialEventKind, MAX_BODIES,
@@ -257,8 +258,9 @@ pub struct TickOutcome {
     pub transition: Transition,
 }
 
-/// The live loop: its ports, the law's state, the watchdog.
-pub struct LiveLoop {
+/// The live loop: its ports (on the bus's service type `S`: inter-process in the `onav-loop`
+/// process, in-process in tests that drive it), the law's state, the watchdog.
+pub struct LiveLoop<S: Service = IpcService> {
     params: NavParams,
     observer: Observer,
     goal: Vector2<f64>,
@@ -272,17 +274,17 @@ pub struct LiveLoop {
     arrived_at_ns: u64,
     stop_after_arrival_ns: Option<u64>,
     tick: u64,
-    frames: Subscriber<MocapFrame>,
+    frames: Subscriber<MocapFrame, S>,
     /// The newest frame, copied straight out of shared memory by
     /// [`Subscriber::latest_into`] (one 3 KiB copy per tick, none through return values).
     frame: MocapFrame,
-    cmd: Publisher<DriveCommand>,
-    state: Publisher<NavState>,
-    timing: Publisher<TickTiming>,
-    events: Publisher<TrialEvent>,
+    cmd: Publisher<DriveCommand, S>,
+    state: Publisher<NavState, S>,
+    timing: Publisher<TickTiming, S>,
+    events: Publisher<TrialEvent, S>,
 }
 
-impl std::fmt::Debug for LiveLoop {
+impl<S: Service> std::fmt::Debug for LiveLoop<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("LiveLoop")
             .field("tick", &self.tick)
@@ -291,9 +293,9 @@ impl std::fmt::Debug for LiveLoop {
     }
 }
 
-impl LiveLoop {
+impl<S: Service> LiveLoop<S> {
     /// Validates `config` and opens the loop's services on `bus`.
-    pub fn open(config: &LoopConfig, bus: &Bus) -> Result<LiveLoop, LoopError> {
+    pub fn open(config: &LoopConfig, bus: &Bus<S>) -> Result<LiveLoop<S>, LoopError> {
         config.validate()?;
         let params = config.nav.resolve().map_err(ConfigError::from)?;
         let period_ns = config.period_ns();

@@ -1,5 +1,6 @@
 //! The loop's per-tick path (receive, watchdog, observation, law, publish, events) allocates
-//! nothing of its own. iceoryx2 0.10 itself allocates one small `Arc` (48 bytes, its
+//! nothing of its own. The loop runs on the in-process bus (the same ports and tick, nothing in
+//! `/dev/shm`). iceoryx2 0.10 itself allocates one small `Arc` (48 bytes, its
 //! `ChunkMutSharedState`) per sample loaned for sending, in every loan path; so the test counts
 //! exactly one allocation per sample the tick published, and any other allocation fails it.
 #![allow(clippy::unwrap_used)]
@@ -77,8 +78,8 @@ fn frame(n: u64, tracked: bool) -> MocapFrame {
 #[test]
 fn a_tick_allocates_only_iceoryx2s_one_arc_per_published_sample() {
     let prefix = format!("onavl_alloc_{}_", std::process::id());
-    let loop_bus = Bus::open_with_prefix("loop", &prefix).unwrap();
-    let source_bus = Bus::open_with_prefix("source", &prefix).unwrap();
+    let loop_bus = Bus::open_local("loop", &prefix).unwrap();
+    let source_bus = Bus::open_local("source", &prefix).unwrap();
     let config = LoopConfig::from_toml_str(
         "rate_hz = 100.0\nrobot = \"jackal\"\nhumans = [\"alice\", \"bob\"]\ngoal = [20.0, 0.0]\n",
     )
