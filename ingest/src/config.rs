@@ -57,6 +57,7 @@
 
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::Path;
+use std::time::Duration;
 
 use serde::Deserialize;
 
@@ -190,6 +191,35 @@ impl VrpnConfig {
         }
     }
 
+    /// `occluded_after_s` as a duration.
+    pub fn occluded_after(&self) -> Result<Duration, ConfigError> {
+        duration("vrpn.occluded_after_s", self.occluded_after_s)
+    }
+
+    /// `reconnect_min_s` as a duration.
+    pub fn reconnect_min(&self) -> Result<Duration, ConfigError> {
+        duration("vrpn.reconnect_min_s", self.reconnect_min_s)
+    }
+
+    /// `reconnect_max_s` as a duration.
+    pub fn reconnect_max(&self) -> Result<Duration, ConfigError> {
+        duration("vrpn.reconnect_max_s", self.reconnect_max_s)
+    }
+
+    /// `silence_timeout_s` as a duration; `None` when 0 (never).
+    pub fn silence_timeout(&self) -> Result<Option<Duration>, ConfigError> {
+        let timeout = duration("vrpn.silence_timeout_s", self.silence_timeout_s)?;
+        Ok((!timeout.is_zero()).then_some(timeout))
+    }
+
+    /// The period of `rate_hz`; `None` when 0 (a frame per report batch).
+    pub fn rate_period(&self) -> Result<Option<Duration>, ConfigError> {
+        if self.rate_hz <= 0.0 {
+            return Ok(None);
+        }
+        duration("vrpn.rate_hz", 1.0 / self.rate_hz).map(Some)
+    }
+
     /// The server's host and port (3883 when `server` names no port).
     pub fn server_host_port(&self) -> Result<(&str, u16), ConfigError> {
         let server = self.server.trim();
@@ -313,6 +343,12 @@ impl VrpnConfig {
                 format!("{} is not a non-negative number", self.silence_timeout_s),
             ));
         }
+        // What passed the checks above is also a Duration (none is too long for one).
+        self.occluded_after()?;
+        self.reconnect_min()?;
+        self.reconnect_max()?;
+        self.silence_timeout()?;
+        self.rate_period()?;
         Ok(())
     }
 }
@@ -364,6 +400,13 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
         field: field.into(),
         reason: reason.into(),
     }
+}
+
+/// The `seconds` of `field` as a [`Duration`], or an error naming the field (negative, NaN,
+/// infinite, or more than a `Duration` holds).
+fn duration(field: &str, seconds: f64) -> Result<Duration, ConfigError> {
+    Duration::try_from_secs_f64(seconds)
+        .map_err(|e| invalid(field, format!("{seconds} is not a duration in seconds ({e})")))
 }
 
 impl IngestConfig {
@@ -430,6 +473,11 @@ impl IngestConfig {
         Ok(config)
     }
 
+    /// `stats_interval_s` as a duration (zero: never).
+    pub fn stats_interval(&self) -> Result<Duration, ConfigError> {
+        duration("stats_interval_s", self.stats_interval_s)
+    }
+
     /// Checks every field, naming the first bad one.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.port == 0 {
@@ -486,6 +534,7 @@ impl IngestConfig {
                 ),
             ));
         }
+        self.stats_interval()?;
         match (&self.vrpn, self.source_kind) {
             (Some(vrpn), _) => vrpn.validate(&self.bodies)?,
             (None, SourceKind::Vrpn) => {
@@ -575,10 +624,13 @@ mod tests {
             "buffer_size"
         );
         assert_eq!(field_of("source = \"0.0.0.0\"\nbodies = [\"a\"]"), "source");
-        assert_eq!(
-            field_of("stats_interval_s = -1.0\nbodies = [\"a\"]"),
-            "stats_interval_s"
-        );
+        for seconds in ["-1.0", "inf", "nan", "1e300"] {
+            assert_eq!(
+                field_of(&format!("stats_interval_s = {seconds}\nbodies = [\"a\"]")),
+                "stats_interval_s",
+                "{seconds}"
+            );
+        }
         let many: Vec<String> = (0..33).map(|i| format!("\"h{i}\"")).collect();
         assert_eq!(
             field_of(&format!("bodies = [{}]", many.join(","))),
@@ -699,6 +751,26 @@ mod tests {
             with("[vrpn]", "[vrpn]\nsilence_timeout_s = -1"),
             "vrpn.silence_timeout_s"
         );
+        // Seconds beyond what a Duration holds (or infinite) are refused, naming the field,
+        // rather than panicking when the client starts.
+        for field in [
+            "occluded_after_s",
+            "reconnect_max_s",
+            "silence_timeout_s",
+        ] {
+            for seconds in ["inf", "1e300"] {
+                assert_eq!(
+                    with("[vrpn]", &format!("[vrpn]\n{field} = {seconds}")),
+                    format!("vrpn.{field}"),
+                    "{seconds}"
+                );
+            }
+        }
+        let err = IngestConfig::from_toml_str(
+            &VRPN.replace("[vrpn]", "[vrpn]\nsilence_timeout_s = 1e300"),
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("not a duration"), "{err}");
         let err = IngestConfig::from_toml_str(&VRPN.replace("[vrpn]", "[vrpn]\nserver_port = 1"))
             .unwrap_err();
         assert!(err.to_string().contains("server_port"), "{err}");

@@ -20,7 +20,7 @@ use onav_bus::ipc::{Bus, BusError, Publisher};
 use onav_bus::{monotonic_ns, MocapFrame};
 
 use crate::assemble::{Handled, Ingest, IngestStats};
-use crate::config::IngestConfig;
+use crate::config::{ConfigError, IngestConfig};
 
 /// The bus node name of the ingest process.
 pub const NODE_NAME: &str = "onav-ingest";
@@ -59,6 +59,10 @@ pub enum RunError {
     /// The mocap publisher could not be opened.
     #[error(transparent)]
     Bus(#[from] BusError),
+    /// The config holds a value the loop cannot run with (a config that passed
+    /// [`IngestConfig::validate`] never does).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
 }
 
 /// Drop kinds that have already been warned about once.
@@ -94,7 +98,7 @@ pub fn run(
     let mut ingest = Ingest::new(config);
     let mut buf = vec![0u8; ingest.receive_len()];
     let mut frame = MocapFrame::EMPTY;
-    let stats_interval = Duration::from_secs_f64(config.stats_interval_s);
+    let stats_interval = config.stats_interval()?;
     let mut next_stats = Instant::now() + stats_interval;
     let mut warned = Warned::default();
     let mut consecutive_errors = 0u32;

@@ -806,13 +806,15 @@ pub fn run(
     };
     let mut source = VrpnSource::new(&config.bodies, vrpn);
     let mut frame = MocapFrame::EMPTY;
-    let reconnect_min = Duration::from_secs_f64(vrpn.reconnect_min_s);
-    let reconnect_max = Duration::from_secs_f64(vrpn.reconnect_max_s);
-    let silence =
-        (vrpn.silence_timeout_s > 0.0).then(|| Duration::from_secs_f64(vrpn.silence_timeout_s));
-    let rate_period = (vrpn.rate_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / vrpn.rate_hz));
-    let heartbeat = rate_period.unwrap_or(Duration::from_secs_f64(vrpn.occluded_after_s));
-    let stats_interval = Duration::from_secs_f64(config.stats_interval_s);
+    let reconnect_min = vrpn.reconnect_min()?;
+    let reconnect_max = vrpn.reconnect_max()?;
+    let silence = vrpn.silence_timeout()?;
+    let rate_period = vrpn.rate_period()?;
+    let heartbeat = match rate_period {
+        Some(period) => period,
+        None => vrpn.occluded_after()?,
+    };
+    let stats_interval = config.stats_interval()?;
 
     let start = Instant::now();
     let mut next_frame = start + heartbeat;

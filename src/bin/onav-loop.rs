@@ -33,11 +33,16 @@ fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("reading {}", args.config.display()))?;
     let config = LoopConfig::from_toml_str(&text)
         .with_context(|| format!("in {}", args.config.display()))?;
-    let duration = match args.duration {
-        Some(s) if s.is_finite() && s >= 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => anyhow::bail!("--duration must be a non-negative number of seconds, got {s}"),
-        None => None,
-    };
+    let duration = args
+        .duration
+        .map(|s| {
+            Duration::try_from_secs_f64(s).map_err(|e| {
+                anyhow::anyhow!(
+                    "--duration must be a non-negative number of seconds, got {s} ({e})"
+                )
+            })
+        })
+        .transpose()?;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
