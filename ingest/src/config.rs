@@ -61,6 +61,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
+use onav_wire::vrpn_client::{ClientSettings, TrackerSensor};
 use onav_wire::{vicon, vrpn};
 
 /// The settings of `onav-ingest`.
@@ -188,6 +189,21 @@ impl VrpnConfig {
             reconnect_min_s: default_reconnect_min_s(),
             reconnect_max_s: default_reconnect_max_s(),
             silence_timeout_s: default_silence_timeout_s(),
+        }
+    }
+
+    /// What the VRPN protocol state ([`onav_wire::vrpn_client::VrpnClient`]) is configured
+    /// with: the sensors by tracker sender name (cut at `@`), `occluded_after_s`, and a frame
+    /// per report batch when `rate_hz` is 0.
+    pub fn client_settings(&self) -> ClientSettings {
+        ClientSettings {
+            sensors: self
+                .sensors
+                .iter()
+                .map(|s| TrackerSensor::new(s.tracker_name(), s.sensor, &s.body))
+                .collect(),
+            occluded_after_ns: (self.occluded_after_s * 1e9) as u64,
+            per_batch: self.rate_hz <= 0.0,
         }
     }
 
@@ -405,8 +421,12 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
 /// The `seconds` of `field` as a [`Duration`], or an error naming the field (negative, NaN,
 /// infinite, or more than a `Duration` holds).
 fn duration(field: &str, seconds: f64) -> Result<Duration, ConfigError> {
-    Duration::try_from_secs_f64(seconds)
-        .map_err(|e| invalid(field, format!("{seconds} is not a duration in seconds ({e})")))
+    Duration::try_from_secs_f64(seconds).map_err(|e| {
+        invalid(
+            field,
+            format!("{seconds} is not a duration in seconds ({e})"),
+        )
+    })
 }
 
 impl IngestConfig {
@@ -753,11 +773,7 @@ mod tests {
         );
         // Seconds beyond what a Duration holds (or infinite) are refused, naming the field,
         // rather than panicking when the client starts.
-        for field in [
-            "occluded_after_s",
-            "reconnect_max_s",
-            "silence_timeout_s",
-        ] {
+        for field in ["occluded_after_s", "reconnect_max_s", "silence_timeout_s"] {
             for seconds in ["inf", "1e300"] {
                 assert_eq!(
                     with("[vrpn]", &format!("[vrpn]\n{field} = {seconds}")),

@@ -15,3 +15,4 @@
 
 pub mod vicon;
 pub mod vrpn;
+pub mod vrpn_client;
