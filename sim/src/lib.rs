@@ -1,8 +1,9 @@
 //! onav's virtual lab on top of its world (`onav-world`: scenarios, movers, the Jackal, the virtual
 //! Vicon, metrics):
-//! - [`trial`]: [`trial::run_trial`], deterministic, and the files it writes;
+//! - [`trial`]: [`trial::run_trial`], deterministic, and its data (summary, trajectory);
 //! - [`grid`]: the paper's 9 configurations x 2 betas x N seeds;
-//! - [`plot`]: the PNGs;
+//! - [`plot`]: the PNGs, one module per figure (trial, grid, bifurcation);
+//! - [`files`]: a trial's directory (`summary.json`, `trajectory.csv`, `trial.png`);
 //! - [`live`]: the lab as a process (`onav-sim live`), on the bus or as Vicon UDP.
 //!
 //! ```
@@ -15,6 +16,7 @@
 //! assert!(!result.metrics.collided && !result.metrics.deadlock);
 //! ```
 
+pub mod files;
 pub mod grid;
 pub mod live;
 pub mod plot;

@@ -1,5 +1,6 @@
-//! One lockstep trial: the world, the virtual Vicon and the law, advanced together at the loop period, and the
-//! files it leaves (`summary.json`, `trajectory.csv`, `trial.png`).
+//! One lockstep trial: the world, the virtual Vicon and the law, advanced together at the loop period, and its
+//! data in the forms of its files (`summary.json`, `trajectory.csv`; [`crate::files`] writes them with the
+//! plot).
 //!
 //! Each tick n at t = n * period_s: the Vicon frames due by t are filmed (the world advanced to each frame's
 //! time), the law reads the newest frame through [`Observer::observe`] and steps with dt = period_s, the Jackal
@@ -18,7 +19,7 @@ use onav_world::scenario::{Scenario, ScenarioError};
 use onav_world::vicon::{ns_to_s, s_to_ns, VirtualVicon, World, WorldError};
 use serde::Serialize;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// A trial that cannot run or cannot be written.
 #[derive(Debug, thiserror::Error)]
@@ -170,23 +171,6 @@ impl TrialResult {
             out.push('\n');
         }
         out
-    }
-
-    /// Writes `DIR/summary.json`, `DIR/trajectory.csv` and `DIR/trial.png` (creating DIR).
-    pub fn write(&self, dir: &Path) -> Result<(), TrialError> {
-        let fail = |path: PathBuf, e: &dyn std::fmt::Display| TrialError::Write {
-            message: e.to_string(),
-            path,
-        };
-        std::fs::create_dir_all(dir).map_err(|e| fail(dir.to_path_buf(), &e))?;
-        let summary = dir.join("summary.json");
-        std::fs::write(&summary, self.summary_json() + "\n")
-            .map_err(|e| fail(summary.clone(), &e))?;
-        let csv = dir.join("trajectory.csv");
-        std::fs::write(&csv, self.trajectory_csv()).map_err(|e| fail(csv.clone(), &e))?;
-        let png = dir.join("trial.png");
-        crate::plot::trial_plot(self, &png).map_err(|e| fail(png.clone(), &e))?;
-        Ok(())
     }
 }
 

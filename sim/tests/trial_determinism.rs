@@ -1,5 +1,6 @@
 //! The same scenario and seed give byte-identical trial files; exact symmetry keeps z = 0 and noise breaks it.
 
+use onav_sim::files::write_trial;
 use onav_sim::grid::{grid_scenario, Lean};
 use onav_sim::trial::run_trial;
 use onav_world::scenario::Scenario;
@@ -17,14 +18,8 @@ fn same_scenario_and_seed_give_byte_identical_trajectory_files() {
         tempfile::tempdir().expect("tmp"),
         tempfile::tempdir().expect("tmp"),
     );
-    run_trial(&scenario)
-        .expect("trial")
-        .write(a.path())
-        .expect("write");
-    run_trial(&scenario)
-        .expect("trial")
-        .write(b.path())
-        .expect("write");
+    write_trial(&run_trial(&scenario).expect("trial"), a.path()).expect("write");
+    write_trial(&run_trial(&scenario).expect("trial"), b.path()).expect("write");
     for file in ["trajectory.csv", "summary.json"] {
         let x = std::fs::read(a.path().join(file)).expect("read");
         let y = std::fs::read(b.path().join(file)).expect("read");

@@ -80,7 +80,7 @@ fn main() -> Result<()> {
         Command::Trial { scenario, out } => {
             let scenario = Scenario::load(&scenario)?;
             let result = run_trial(&scenario)?;
-            result.write(&out)?;
+            onav_sim::files::write_trial(&result, &out)?;
             let m = &result.metrics;
             println!(
                 "{}: side {}, min distance {}, path {:.3} m, max curvature {:.3} 1/m, time to goal {}, collided {}, \
