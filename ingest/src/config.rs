@@ -424,7 +424,7 @@ fn duration(field: &str, seconds: f64) -> Result<Duration, ConfigError> {
     Duration::try_from_secs_f64(seconds).map_err(|e| {
         invalid(
             field,
-            format!("{seconds} is not a duration in seconds ({e})"),
+            format!("{seconds:?} is not a duration in seconds ({e})"),
         )
     })
 }

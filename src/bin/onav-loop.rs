@@ -38,7 +38,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         .map(|s| {
             Duration::try_from_secs_f64(s).map_err(|e| {
                 anyhow::anyhow!(
-                    "--duration must be a non-negative number of seconds, got {s} ({e})"
+                    "--duration must be a non-negative number of seconds, got {s:?} ({e})"
                 )
             })
         })
