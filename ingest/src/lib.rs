@@ -2,7 +2,8 @@
 //! is `onav_wire::vicon`) turned into bus frames ([`assemble`]), configured ([`config`]) and
 //! run as the `onav-ingest` process's body ([`run`]); or, with `source_kind = "vrpn"`, a VRPN
 //! tracker client (the protocol Vicon Tracker and OptiTrack Motive serve on TCP 3883, whose
-//! wire format is `onav_wire::vrpn`) whose reports become the same frames ([`vrpn_client`]).
+//! wire format is `onav_wire::vrpn` and protocol state `onav_wire::vrpn_client`) whose reports
+//! become the same frames ([`vrpn_client`]: the TCP loop).
 //!
 //! ```
 //! use onav_ingest::{assemble::{Handled, Ingest}, config::IngestConfig};

@@ -1,7 +1,9 @@
 //! The motion-capture wire formats, each in one module that both reads and writes it, so the
 //! sim's fake Vicon, the test servers and ingest cannot drift: the Vicon Tracker UDP object
 //! stream ([`vicon::parse`], [`vicon::encode`]) and the VRPN tracker protocol ([`vrpn::decode`],
-//! fuzzable on any `&[u8]`, and [`vrpn::encode`]).
+//! fuzzable on any `&[u8]`, and [`vrpn::encode`]); and the VRPN client's protocol state
+//! ([`vrpn_client::VrpnClient`]: handshake, ids, reports into bodies, occlusion), pure, which
+//! ingest runs on a TCP socket.
 //!
 //! ```
 //! use onav_wire::vicon;
