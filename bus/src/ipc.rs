@@ -46,8 +46,9 @@
 //! use onav_bus::DriveCommand;
 //! use std::time::Duration;
 //!
-//! let prefix = format!("onav_doc_{}_", std::process::id());
-//! let bus = Bus::open_with_prefix("doc", &prefix)?;
+//! // A prefix of this example's own (never the default `onav_`), its files removed at the end.
+//! let prefix = onav_bus::prefix::OwnedPrefix::unique("ipcdoc");
+//! let bus = Bus::open_with_prefix("doc", prefix.as_str())?;
 //! let mut publisher = bus.cmd_publisher()?;
 //! let mut subscriber = bus.cmd_subscriber()?;
 //! let mut command = DriveCommand::default();

@@ -18,6 +18,7 @@
 
 pub mod ipc;
 pub mod payload;
+pub mod prefix;
 
 pub use ipc::{Bus, BusError, Payload, Publisher, Subscriber, PREFIX_ENV};
 pub use onav_rt::clock;

@@ -354,6 +354,23 @@ pub fn apply_rt_settings(settings: &RtSettings) -> RtReport {
     }
 }
 
+/// The CPUs the calling thread may run on (its `sched_getaffinity` mask), lowest first: where
+/// a `cpu` setting can take effect here.
+pub fn allowed_cpus() -> std::io::Result<Vec<usize>> {
+    // SAFETY: cpu_set_t is plain data (zeroed is the empty set); sched_getaffinity writes at
+    // most `size_of::<cpu_set_t>()` bytes into it; CPU_ISSET reads it with indices below
+    // CPU_SETSIZE.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok((0..libc::CPU_SETSIZE as usize)
+            .filter(|&cpu| libc::CPU_ISSET(cpu, &set))
+            .collect())
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
 mod tests {
@@ -451,17 +468,46 @@ mod tests {
 
     #[test]
     fn requested_settings_are_each_reported_applied_or_refused_with_the_os_error() {
-        let report = apply_rt_settings(&RtSettings {
-            fifo_priority: None,
-            mlockall: false,
-            cpu: Some(0),
-        });
-        match &report.affinity {
-            SettingOutcome::Applied => {}
-            SettingOutcome::Refused(e) => assert!(!e.is_empty()),
-            SettingOutcome::NotRequested => panic!("cpu 0 was requested"),
+        // A CPU this thread may run on (not CPU 0: a container may not have it), asked for in a
+        // thread of its own so the test runner's thread keeps its affinity.
+        let cpu = *allowed_cpus().unwrap().last().unwrap();
+        let report = std::thread::spawn(move || {
+            apply_rt_settings(&RtSettings {
+                fifo_priority: None,
+                mlockall: false,
+                cpu: Some(cpu),
+            })
+        })
+        .join()
+        .unwrap();
+        assert_eq!(report.affinity, SettingOutcome::Applied, "{report}");
+        assert!(report.to_string().contains(&format!("cpu {cpu} ok")));
+        // A CPU beyond the mask is refused, with the OS error (EINVAL: no allowed CPU in it).
+        let beyond = allowed_cpus().unwrap().last().unwrap() + 1;
+        if beyond < libc::CPU_SETSIZE as usize && !allowed_cpus().unwrap().contains(&beyond) {
+            let report = std::thread::spawn(move || {
+                apply_rt_settings(&RtSettings {
+                    cpu: Some(beyond),
+                    ..RtSettings::default()
+                })
+            })
+            .join()
+            .unwrap();
+            let einval = std::io::Error::from_raw_os_error(libc::EINVAL).to_string();
+            assert_eq!(report.affinity, SettingOutcome::Refused(einval), "{report}");
         }
-        assert!(report.to_string().contains("cpu 0"));
+    }
+
+    #[test]
+    fn the_allowed_cpus_hold_the_one_this_thread_runs_on() {
+        // SAFETY: sched_getcpu takes nothing and touches no memory.
+        let now = unsafe { libc::sched_getcpu() };
+        let allowed = allowed_cpus().unwrap();
+        assert!(!allowed.is_empty());
+        assert!(
+            allowed.contains(&usize::try_from(now).unwrap()),
+            "{now} not in {allowed:?}"
+        );
     }
 
     #[test]
