@@ -5,8 +5,18 @@
 //!
 //! The launcher ties nothing together itself: it only starts processes, which meet on the iceoryx2 bus
 //! under the run's prefix (`ONAV_IOX_PREFIX`).
+//!
+//! - [`config`]: the stack configuration ([`config::StackConfig`]).
+//! - [`plan`]: the processes in start order with their arguments and tables, and the stop order.
+//! - [`supervise`]: one process started (READY awaited, output forwarded) and stopped, on
+//!   `onav_proc`.
+//! - [`run`](mod@run): the whole run ([`run::run`]): start, supervision with restarts, the ordered
+//!   stop; what it says comes out as [`run::Event`]s. The binary `onav` is its arguments, the
+//!   Ctrl-C handler and the exit code.
 
 pub mod config;
+pub mod plan;
+pub mod run;
 pub mod supervise;
 
 /// The embedded default stack: the sim lab's head-on trial, Vicon UDP into ingest, the loop at 100 Hz.

@@ -1,0 +1,227 @@
+//! The plan of a run: the stack's processes in start order with their arguments, and the
+//! process tables the launcher writes for them into the run folder.
+//!
+//! Start order: the logger first (it records everything), the loop, the drive (so the robot
+//! hears the first commands), then the mocap sources (ingest, the sim). Stop order
+//! ([`STOP_ORDER`]): the loop first (it commands zero and publishes its Stop while the logger
+//! still records), the drive, the sources, the logger last.
+
+use std::path::{Path, PathBuf};
+
+use crate::config::StackConfig;
+
+/// The order processes are stopped in.
+pub const STOP_ORDER: [&str; 5] = ["loop", "drive", "sim", "ingest", "logger"];
+
+/// One process of the stack.
+#[derive(Clone, Debug)]
+pub struct ProcessSpec {
+    /// Short name used in output (`logger`, `loop`, `ingest`, `sim`, `drive`).
+    pub name: &'static str,
+    /// The executable.
+    pub program: PathBuf,
+    /// Its arguments.
+    pub args: Vec<String>,
+    /// Restarted when it dies (logger, ingest); a dead non-restartable process ends the run.
+    pub restartable: bool,
+}
+
+/// A plan that cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// A process table could not be written.
+    #[error("writing {}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A process table could not be encoded as TOML.
+    #[error("encoding a process table: {0}")]
+    Encode(#[from] toml::ser::Error),
+    /// The `[logger]` table holds what the logger does not take.
+    #[error("{0}")]
+    Logger(String),
+}
+
+type Result<T> = std::result::Result<T, PlanError>;
+
+/// [`PlanError::Logger`] from a message, returned (as `anyhow::bail!` would).
+macro_rules! bail {
+    ($($message:tt)*) => {
+        return Err(PlanError::Logger(format!($($message)*)))
+    };
+}
+
+/// What the plan depends on besides the stack configuration.
+#[derive(Clone, Debug)]
+pub struct PlanOptions {
+    /// The run folder, where the process tables are written.
+    pub run_dir: PathBuf,
+    /// The logger's output folder (absolute).
+    pub out: PathBuf,
+    /// The trial's length, s (the loop ends it).
+    pub duration: Option<f64>,
+    /// The folder of the stack's executables.
+    pub bin_dir: PathBuf,
+}
+
+fn write_table(dir: &Path, name: &str, table: &toml::Table) -> Result<PathBuf> {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(table)?).map_err(|source| PlanError::Write {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+/// The `[logger]` table as onav-logger flags; an unknown key is refused by name.
+fn logger_flags(table: &toml::Table) -> Result<Vec<String>> {
+    const KEYS: [(&str, &str); 5] = [
+        ("flush_ms", "--flush-ms"),
+        ("chunk_kib", "--chunk-kib"),
+        ("compression", "--compression"),
+        ("tf_frame", "--tf-frame"),
+        ("queue", "--queue"),
+    ];
+    let mut flags = Vec::new();
+    for (key, value) in table {
+        let Some((_, flag)) = KEYS.iter().find(|(k, _)| k == key) else {
+            bail!("logger.{key}: unknown key (known: flush_ms, chunk_kib, compression, tf_frame, queue)");
+        };
+        let text = match value {
+            toml::Value::String(s) => s.clone(),
+            toml::Value::Integer(i) => i.to_string(),
+            other => bail!("logger.{key}: {other} is not a string or an integer"),
+        };
+        flags.push(flag.to_string());
+        flags.push(text);
+    }
+    Ok(flags)
+}
+
+/// The processes of `stack`, in start order; writes their tables into the run folder.
+pub fn plan(stack: &StackConfig, options: &PlanOptions) -> Result<Vec<ProcessSpec>> {
+    let exe = |name: &str| options.bin_dir.join(name);
+    let path_text = |p: &Path| p.to_string_lossy().into_owned();
+    let mut specs: Vec<ProcessSpec> = Vec::new();
+    if let Some(table) = &stack.logger {
+        let mut args: Vec<String> = vec![
+            "--out".into(),
+            path_text(&options.out),
+            "--name".into(),
+            stack.name.clone(),
+            "--config".into(),
+            path_text(&stack.path),
+        ];
+        if let Some(scenario) = stack
+            .sim
+            .as_ref()
+            .and_then(|t| t.get("scenario"))
+            .and_then(|v| v.as_str())
+        {
+            args.push("--scenario".into());
+            args.push(scenario.to_string());
+        }
+        args.extend(logger_flags(table)?);
+        specs.push(ProcessSpec {
+            name: "logger",
+            program: exe("onav-logger"),
+            args,
+            restartable: true,
+        });
+    }
+    let loop_cfg = write_table(&options.run_dir, "loop", &stack.loop_table)?;
+    let mut loop_args = vec!["--config".into(), path_text(&loop_cfg)];
+    if let Some(d) = options.duration {
+        loop_args.push("--duration".into());
+        loop_args.push(d.to_string());
+    }
+    specs.push(ProcessSpec {
+        name: "loop",
+        program: exe("onav-loop"),
+        args: loop_args,
+        restartable: false,
+    });
+    // The drive, ingest and the sim each get their table as a file of its own.
+    let tables = [
+        ("drive", &stack.drive, "onav-drive", false),
+        ("ingest", &stack.ingest, "onav-ingest", true),
+        ("sim", &stack.sim, "onav-sim", false),
+    ];
+    for (name, table, program, restartable) in tables {
+        let Some(table) = table else { continue };
+        let cfg = path_text(&write_table(&options.run_dir, name, table)?);
+        let args = match name {
+            "sim" => vec!["live".into(), cfg],
+            _ => vec!["--config".into(), cfg],
+        };
+        specs.push(ProcessSpec {
+            name,
+            program: exe(program),
+            args,
+            restartable,
+        });
+    }
+    Ok(specs)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plan_starts_the_logger_first_and_hands_each_process_its_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let stack = StackConfig::parse(
+            &dir.path().join("stack.toml"),
+            "name = \"t\"\n[logger]\nflush_ms = 50\n[loop]\nrate_hz = 100\n\
+             [ingest]\nport = 1\n[sim]\nscenario = \"s.toml\"\n[drive]\nenabled = true\n",
+        )
+        .unwrap();
+        let options = PlanOptions {
+            run_dir: dir.path().to_path_buf(),
+            out: PathBuf::from("/trials"),
+            duration: Some(6.0),
+            bin_dir: PathBuf::from("/bin-dir"),
+        };
+        let specs = plan(&stack, &options).unwrap();
+        let names: Vec<&str> = specs.iter().map(|s| s.name).collect();
+        assert_eq!(names, ["logger", "loop", "drive", "ingest", "sim"]);
+        let logger = &specs[0];
+        assert_eq!(logger.program, Path::new("/bin-dir/onav-logger"));
+        assert!(logger.restartable);
+        assert_eq!(&logger.args[..4], ["--out", "/trials", "--name", "t"]);
+        assert_eq!(logger.args[6], "--scenario");
+        assert_eq!(&logger.args[8..], ["--flush-ms", "50"]);
+        assert_eq!(specs[1].args[2..], ["--duration", "6"]);
+        assert_eq!(specs[4].args[0], "live");
+        let loop_table = std::fs::read_to_string(dir.path().join("loop.toml")).unwrap();
+        assert!(loop_table.contains("rate_hz = 100"), "{loop_table}");
+        for name in ["drive", "ingest", "sim"] {
+            assert!(dir.path().join(format!("{name}.toml")).exists(), "{name}");
+        }
+        // Every process the plan starts has a place in the stop order.
+        assert!(names.iter().all(|n| STOP_ORDER.contains(n)));
+    }
+
+    #[test]
+    fn an_unknown_logger_key_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let stack = StackConfig::parse(
+            &dir.path().join("stack.toml"),
+            "name = \"t\"\n[logger]\nflush = 50\n[loop]\n[sim]\n",
+        )
+        .unwrap();
+        let options = PlanOptions {
+            run_dir: dir.path().to_path_buf(),
+            out: PathBuf::from("/trials"),
+            duration: None,
+            bin_dir: PathBuf::from("/bin-dir"),
+        };
+        let err = plan(&stack, &options).unwrap_err().to_string();
+        assert!(err.starts_with("logger.flush: unknown key"), "{err}");
+    }
+}
