@@ -13,9 +13,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use onav_bus::ipc::Bus;
 use onav_bus::monotonic_ns;
-use onav_replay::bench::{
-    remove_prefix_files, run_bench, summary_table, write_outputs, BenchOptions,
-};
+use onav_replay::bench::{run_bench, summary_table, write_outputs, BenchOptions};
 use onav_replay::play::{play, PlayOptions, Progress};
 use onav_replay::read::{channel_counts, recovery_line};
 use onav_replay::resim::{resim, Verdict};
@@ -255,10 +253,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let stop = stop_flag()?;
             let (frames, _) = survey(&options.trial, 100.0)?;
             let progress = bar(frames, "frames");
+            // The files of the bench's own iceoryx2 prefix are gone when it returns.
             let run = run_bench(&options, &stop, |p| show(&progress, p))?;
-            if let Some(prefix) = &run.own_prefix {
-                remove_prefix_files(prefix);
-            }
             progress.finish_and_clear();
             write_outputs(&run, &options.out)?;
             println!("{}", run.recovery_line);

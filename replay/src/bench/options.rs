@@ -1,0 +1,107 @@
+//! What the bench runs: [`BenchOptions`], and the loop's table and executable they give.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use onav_rt::sched::RtSettings;
+
+use crate::head::{loop_config_of, TrialHead};
+
+use super::BenchError;
+
+/// How to benchmark.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// The trial whose frames are played.
+    pub trial: PathBuf,
+    /// Where the report goes.
+    pub out: PathBuf,
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// SCHED_FIFO priority for the loop, the baseline and cyclictest.
+    pub fifo: Option<i32>,
+    /// CPU for all three.
+    pub cpu: Option<usize>,
+    /// `mlockall` for all three.
+    pub mlockall: bool,
+    /// Use the loop already running under `ONAV_IOX_PREFIX` instead of starting one.
+    pub attach: bool,
+    /// The `onav-loop` executable (default: next to this one).
+    pub loop_exe: Option<PathBuf>,
+    /// Play this much of the trial, s (default: all of it).
+    pub duration_s: Option<f64>,
+    /// Skip this much of the trial's start, s.
+    pub start_s: f64,
+    /// Playback speed.
+    pub speed: f64,
+    /// Run cyclictest when installed.
+    pub cyclictest: bool,
+    /// Play the trial over and over (until `duration_s`, or Ctrl-C): a soak.
+    pub looped: bool,
+    /// Also start `onav-logger` (next to this executable), recording into `DIR/trial/`.
+    pub with_logger: bool,
+    /// Bounded waits (READY, warm-up, the loop's exit).
+    pub timeout: Duration,
+}
+
+impl BenchOptions {
+    /// Defaults: 1 kHz, no real-time settings, all of the trial, cyclictest when installed.
+    pub fn new(trial: PathBuf, out: PathBuf) -> BenchOptions {
+        BenchOptions {
+            trial,
+            out,
+            rate_hz: 1000.0,
+            fifo: None,
+            cpu: None,
+            mlockall: false,
+            attach: false,
+            loop_exe: None,
+            duration_s: None,
+            start_s: 0.0,
+            speed: 1.0,
+            cyclictest: true,
+            looped: false,
+            with_logger: false,
+            timeout: Duration::from_secs(20),
+        }
+    }
+
+    /// The real-time settings asked for.
+    pub fn rt(&self) -> RtSettings {
+        RtSettings {
+            fifo_priority: self.fifo,
+            mlockall: self.mlockall,
+            cpu: self.cpu,
+        }
+    }
+}
+
+/// The `onav-loop` next to this executable.
+pub fn default_loop_exe() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join("onav-loop")))
+        .unwrap_or_else(|| PathBuf::from("onav-loop"))
+}
+
+/// The benchmark's `[loop]` table: the trial's, with the rate and the rt settings replaced.
+pub fn bench_loop_table(
+    head: &TrialHead,
+    options: &BenchOptions,
+) -> Result<toml::Table, BenchError> {
+    let mut table = head.loop_table()?;
+    table.remove("period_s");
+    table.remove("stop_after_arrival_s");
+    table.insert("rate_hz".into(), toml::Value::Float(options.rate_hz));
+    let mut rt = toml::Table::new();
+    if let Some(p) = options.fifo {
+        rt.insert("fifo_priority".into(), toml::Value::Integer(p.into()));
+    }
+    if let Some(c) = options.cpu {
+        rt.insert("cpu".into(), toml::Value::Integer(c as i64));
+    }
+    rt.insert("mlockall".into(), toml::Value::Boolean(options.mlockall));
+    table.insert("rt".into(), toml::Value::Table(rt));
+    loop_config_of(&table).map_err(|e| BenchError::Config(e.to_string()))?;
+    Ok(table)
+}
