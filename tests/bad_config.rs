@@ -6,7 +6,7 @@
 mod common;
 mod support;
 
-use std::process::Command;
+use onav_proc::Spec;
 use std::time::Duration;
 
 use support::*;
@@ -27,11 +27,11 @@ fn case(what: impl Into<String>, text: impl Into<String>, names: &'static str) -
 }
 
 /// Runs `command`, bounded, and checks it refused the config as `c` says.
-fn refused(tool: &str, c: &Case, command: &mut Command, prefix: &str) -> Option<String> {
-    let mut p = Proc::spawn_with(tool, command, prefix);
+fn refused(tool: &str, c: &Case, spec: Spec, prefix: &str) -> Option<String> {
+    let mut p = Proc::start(spec, prefix);
     let status = p.wait_exit(Duration::from_secs(20));
-    let stderr = p.stderr.text();
-    let stdout = p.stdout.text();
+    let stderr = p.stderr().text();
+    let stdout = p.stdout().text();
     if status.success() || status.code().is_none() {
         return Some(format!(
             "{tool}: {}: exit {status}, not refused\n{stderr}",
@@ -166,15 +166,15 @@ fn loop_cases() -> Vec<Case> {
 
 #[test]
 fn every_bounded_field_of_the_loop_config_is_refused_by_name() {
-    let prefix = Prefix::new("badloop");
+    let prefix = Prefix::unique("badloop");
     let dir = tempfile::tempdir().expect("tempdir");
     let cases = loop_cases();
     let mut failures = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         let path = write_file(dir.path(), &format!("loop{i}.toml"), &c.text);
-        let mut cmd = Command::new(bin("onav-loop"));
-        cmd.args(["--config", &path, "--duration", "0.2"]);
-        failures.extend(refused("onav-loop", c, &mut cmd, prefix.as_str()));
+        let spec =
+            Spec::new("onav-loop", bin("onav-loop")).args(["--config", &path, "--duration", "0.2"]);
+        failures.extend(refused("onav-loop", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
 }
@@ -238,22 +238,21 @@ fn ingest_cases() -> Vec<Case> {
 
 #[test]
 fn every_bounded_field_of_the_ingest_config_is_refused_by_name() {
-    let prefix = Prefix::new("badingest");
+    let prefix = Prefix::unique("badingest");
     let dir = tempfile::tempdir().expect("tempdir");
     let cases = ingest_cases();
     let mut failures = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         let path = write_file(dir.path(), &format!("ingest{i}.toml"), &c.text);
-        let mut cmd = Command::new(bin("onav-ingest"));
-        cmd.args(["--config", &path]);
-        failures.extend(refused("onav-ingest", c, &mut cmd, prefix.as_str()));
+        let spec = Spec::new("onav-ingest", bin("onav-ingest")).args(["--config", &path]);
+        failures.extend(refused("onav-ingest", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
 }
 
 #[test]
 fn every_bounded_field_of_the_sim_live_config_is_refused_by_name() {
-    let prefix = Prefix::new("badsim");
+    let prefix = Prefix::unique("badsim");
     let dir = tempfile::tempdir().expect("tempdir");
     let scenario = common::root().join("configs/scenarios/head-on.toml");
     let base = |line: &str| {
@@ -294,16 +293,15 @@ fn every_bounded_field_of_the_sim_live_config_is_refused_by_name() {
     let mut failures = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         let path = write_file(dir.path(), &format!("sim{i}.toml"), &c.text);
-        let mut cmd = Command::new(bin("onav-sim"));
-        cmd.args(["live", &path]);
-        failures.extend(refused("onav-sim live", c, &mut cmd, prefix.as_str()));
+        let spec = Spec::new("onav-sim", bin("onav-sim")).args(["live", &path]);
+        failures.extend(refused("onav-sim live", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
 }
 
 #[test]
 fn every_bounded_logger_flag_is_refused_by_name() {
-    let prefix = Prefix::new("badlogger");
+    let prefix = Prefix::unique("badlogger");
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("trials").to_string_lossy().into_owned();
     let cases = vec![
@@ -327,16 +325,17 @@ fn every_bounded_logger_flag_is_refused_by_name() {
     ];
     let mut failures = Vec::new();
     for c in &cases {
-        let mut cmd = Command::new(bin("onav-logger"));
-        cmd.args(["--out", &out]).args(c.text.split(' '));
-        failures.extend(refused("onav-logger", c, &mut cmd, prefix.as_str()));
+        let spec = Spec::new("onav-logger", bin("onav-logger"))
+            .args(["--out", &out])
+            .args(c.text.split(' '));
+        failures.extend(refused("onav-logger", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
 }
 
 #[test]
 fn every_bounded_field_of_the_stack_file_is_refused_by_the_launcher_by_name() {
-    let prefix = Prefix::new("badstack");
+    let prefix = Prefix::unique("badstack");
     let dir = tempfile::tempdir().expect("tempdir");
     let port = common::free_udp_port();
     let ingest = format!("[ingest]\nbind = \"127.0.0.1\"\nport = {port}\nbodies = [\"jackal\"]\n");
@@ -411,12 +410,18 @@ fn every_bounded_field_of_the_stack_file_is_refused_by_the_launcher_by_name() {
     let mut failures = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         let path = write_file(dir.path(), &format!("stack{i}.toml"), &c.text);
-        let mut cmd = Command::new(bin("onav"));
-        cmd.args(["run", &path, "--out", &out, "--ready-timeout", "10"]);
+        let mut spec = Spec::new("onav", bin("onav")).args([
+            "run",
+            &path,
+            "--out",
+            &out,
+            "--ready-timeout",
+            "10",
+        ]);
         if c.what == "duration negative" {
-            cmd.arg("--duration=-1");
+            spec = spec.arg("--duration=-1");
         }
-        failures.extend(refused("onav run", c, &mut cmd, prefix.as_str()));
+        failures.extend(refused("onav run", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
 }

@@ -2,6 +2,7 @@
 //! own network namespace with only loopback, fed DriveCommands over the bus as the loop would.
 #![allow(clippy::unwrap_used)]
 
+mod common;
 mod drive_support;
 use drive_support as support;
 
@@ -35,14 +36,15 @@ fn the_peer_receives_the_commands_bit_for_bit_at_the_stream_rate() {
     if !in_loopback_netns("the_peer_receives_the_commands_bit_for_bit_at_the_stream_rate") {
         return;
     }
+    let _stack = common::stack_lock();
     let prefix = prefix("exact");
-    let peer = Peer::start("rt/cmd_vel", "Twist", 0);
+    let mut peer = Peer::start("rt/cmd_vel", "Twist", 0);
     let drive = DriveProcess::start(&prefix, &table(""));
     let mut fake = FakeLoop::open(&prefix);
 
     for value in VALUES {
         let got = fake.stream_until(
-            &peer,
+            &mut peer,
             (value.0, value.1, DriveMode::Run),
             LOOP_PERIOD,
             WAIT,
@@ -97,15 +99,20 @@ fn a_failsafe_command_is_zero_within_one_period_and_stays_zero() {
     if !in_loopback_netns("a_failsafe_command_is_zero_within_one_period_and_stays_zero") {
         return;
     }
+    let _stack = common::stack_lock();
     let prefix = prefix("failsafe");
-    let peer = Peer::start("rt/cmd_vel", "Twist", 0);
+    let mut peer = Peer::start("rt/cmd_vel", "Twist", 0);
     // rate_hz 100: one stream period is 10 ms.
     let drive = DriveProcess::start(&prefix, "enabled = true\n");
     let mut fake = FakeLoop::open(&prefix);
     let moving = (0.5, 0.25);
-    fake.stream_until(&peer, (0.5, 0.25, DriveMode::Run), LOOP_PERIOD, WAIT, |s| {
-        exactly(s, moving)
-    });
+    fake.stream_until(
+        &mut peer,
+        (0.5, 0.25, DriveMode::Run),
+        LOOP_PERIOD,
+        WAIT,
+        |s| exactly(s, moving),
+    );
 
     // The watchdog trips: the loop's command says failsafe (its v and omega are not zero, to
     // show that the drive zeroes by mode, not by value).
@@ -152,7 +159,7 @@ fn a_failsafe_command_is_zero_within_one_period_and_stays_zero() {
         } else {
             (0.0, 0.0)
         };
-        fake.stream_until(&peer, (0.5, 0.25, mode), LOOP_PERIOD, WAIT, |s| {
+        fake.stream_until(&mut peer, (0.5, 0.25, mode), LOOP_PERIOD, WAIT, |s| {
             exactly(s, want)
         });
     }
@@ -166,13 +173,18 @@ fn sigint_sends_zero_then_exits_0() {
     if !in_loopback_netns("sigint_sends_zero_then_exits_0") {
         return;
     }
+    let _stack = common::stack_lock();
     let prefix = prefix("sigint");
-    let peer = Peer::start("rt/cmd_vel", "Twist", 0);
+    let mut peer = Peer::start("rt/cmd_vel", "Twist", 0);
     let drive = DriveProcess::start(&prefix, &table(""));
     let mut fake = FakeLoop::open(&prefix);
-    fake.stream_until(&peer, (0.4, -0.3, DriveMode::Run), LOOP_PERIOD, WAIT, |s| {
-        exactly(s, (0.4, -0.3))
-    });
+    fake.stream_until(
+        &mut peer,
+        (0.4, -0.3, DriveMode::Run),
+        LOOP_PERIOD,
+        WAIT,
+        |s| exactly(s, (0.4, -0.3)),
+    );
     let (status, lines) = drive.interrupt();
     assert!(status.is_some_and(|s| s.success()), "{status:?}");
     assert!(
@@ -195,17 +207,22 @@ fn loss_of_the_loop_sends_zero_then_silence_and_the_stream_resumes() {
     if !in_loopback_netns("loss_of_the_loop_sends_zero_then_silence_and_the_stream_resumes") {
         return;
     }
+    let _stack = common::stack_lock();
     let prefix = prefix("loss");
-    let peer = Peer::start("rt/cmd_vel", "Twist", 0);
+    let mut peer = Peer::start("rt/cmd_vel", "Twist", 0);
     let drive = DriveProcess::start(
         &prefix,
         "enabled = true\nrate_hz = 100\ncommand_timeout_s = 0.25\n",
     );
     let mut fake = FakeLoop::open(&prefix);
     let moving = (0.3, 0.1);
-    fake.stream_until(&peer, (0.3, 0.1, DriveMode::Run), LOOP_PERIOD, WAIT, |s| {
-        exactly(s, moving)
-    });
+    fake.stream_until(
+        &mut peer,
+        (0.3, 0.1, DriveMode::Run),
+        LOOP_PERIOD,
+        WAIT,
+        |s| exactly(s, moving),
+    );
     // The loop dies: nothing more on onav/robot/cmd.
     let t_last = fake.send(0.3, 0.1, DriveMode::Run);
     let until_zero = peer.samples_until(WAIT, Sample::is_zero);
@@ -229,9 +246,13 @@ fn loss_of_the_loop_sends_zero_then_silence_and_the_stream_resumes() {
     );
 
     // The loop comes back: the stream resumes (ramped from rest, here within the limits).
-    fake.stream_until(&peer, (0.1, 0.1, DriveMode::Run), LOOP_PERIOD, WAIT, |s| {
-        exactly(s, (0.1, 0.1))
-    });
+    fake.stream_until(
+        &mut peer,
+        (0.1, 0.1, DriveMode::Run),
+        LOOP_PERIOD,
+        WAIT,
+        |s| exactly(s, (0.1, 0.1)),
+    );
     let (status, _) = drive.interrupt();
     assert!(status.is_some_and(|s| s.success()), "{status:?}");
     peer.stop();
@@ -242,9 +263,10 @@ fn twist_stamped_goes_out_under_the_robot_namespace() {
     if !in_loopback_netns("twist_stamped_goes_out_under_the_robot_namespace") {
         return;
     }
+    let _stack = common::stack_lock();
     let prefix = prefix("stamped");
     // Domain 3: the drive must join the configured domain to be heard at all.
-    let peer = Peer::start("rt/j100_0000/cmd_vel", "TwistStamped", 3);
+    let mut peer = Peer::start("rt/j100_0000/cmd_vel", "TwistStamped", 3);
     let drive = DriveProcess::start(
         &prefix,
         &table("namespace = \"j100_0000\"\nmessage = \"TwistStamped\"\nframe_id = \"base_link\"\ndomain_id = 3\n"),
@@ -252,7 +274,7 @@ fn twist_stamped_goes_out_under_the_robot_namespace() {
     let mut fake = FakeLoop::open(&prefix);
     for value in VALUES {
         let got = fake.stream_until(
-            &peer,
+            &mut peer,
             (value.0, value.1, DriveMode::Run),
             LOOP_PERIOD,
             WAIT,
@@ -284,8 +306,9 @@ fn a_stale_command_handed_over_as_history_is_not_replayed() {
     if !in_loopback_netns("a_stale_command_handed_over_as_history_is_not_replayed") {
         return;
     }
+    let _stack = common::stack_lock();
     let prefix = prefix("history");
-    let peer = Peer::start("rt/cmd_vel", "Twist", 0);
+    let mut peer = Peer::start("rt/cmd_vel", "Twist", 0);
     // The loop sends one command and stalls; the bus keeps it as history for late subscribers.
     let mut fake = FakeLoop::open(&prefix);
     let sent = fake.send(0.7, 0.7, DriveMode::Run);
@@ -306,9 +329,13 @@ fn a_stale_command_handed_over_as_history_is_not_replayed() {
         "a stale command was replayed: {replayed:?}"
     );
     // A live loop is followed.
-    fake.stream_until(&peer, (0.1, 0.0, DriveMode::Run), LOOP_PERIOD, WAIT, |s| {
-        exactly(s, (0.1, 0.0))
-    });
+    fake.stream_until(
+        &mut peer,
+        (0.1, 0.0, DriveMode::Run),
+        LOOP_PERIOD,
+        WAIT,
+        |s| exactly(s, (0.1, 0.0)),
+    );
     let (status, _) = drive.interrupt();
     assert!(status.is_some_and(|s| s.success()), "{status:?}");
     peer.stop();

@@ -3,6 +3,7 @@
 //! network namespace, so even a drive that wrongly got as far as DDS stays on loopback.
 #![allow(clippy::unwrap_used)]
 
+mod common;
 mod drive_support;
 use drive_support as support;
 
@@ -19,7 +20,7 @@ fn refused(table: &str) -> (Option<i32>, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_onav-drive"))
         .arg("--config")
         .arg(&path)
-        .env(onav_bus::PREFIX_ENV, prefix("refused"))
+        .env(onav_bus::PREFIX_ENV, prefix("refused").as_str())
         .output()
         .unwrap();
     (
@@ -72,7 +73,7 @@ fn it_runs_from_the_sim_ros2_stack_config_and_says_so_on_the_bus() {
         return;
     }
     let prefix = prefix("stack");
-    let bus = onav_bus::ipc::Bus::open_with_prefix("drive-test-events", &prefix).unwrap();
+    let bus = onav_bus::ipc::Bus::open_with_prefix("drive-test-events", prefix.as_str()).unwrap();
     let mut events = bus.events_subscriber().unwrap();
     let stack = std::fs::read_to_string(workspace().join("configs/sim-ros2.toml")).unwrap();
     let drive = DriveProcess::start(&prefix, &stack);

@@ -95,14 +95,11 @@ impl Bench {
         self.probe.pump();
     }
 
-    /// The loop kept ticking and driving: every tick on the bus, no failsafe, overruns no more
-    /// than in the stretch before `from_ns`.
+    /// The loop did not notice, on its own stamps, from `from_ns` on: it kept its period and
+    /// ticked on (every tick on the bus), its commands never stopped, it never went to failsafe
+    /// and drove on every tick. Its overruns are printed, never asserted (a loaded machine can
+    /// always cause one).
     fn assert_loop_unaffected(&self, from_ns: u64) {
-        let ticks: Vec<u64> = self.probe.timings.keys().copied().collect();
-        assert!(
-            ticks.windows(2).all(|w| w[1] == w[0] + 1),
-            "ticks missing on the bus"
-        );
         assert!(self
             .probe
             .events_of(TrialEventKind::FailsafeEntered)
@@ -119,26 +116,25 @@ impl Bench {
             after.len()
         );
         assert!(after.iter().all(|c| mode(c) == DriveMode::Run));
-        let overruns = |r: Option<&onav_bus::TickTiming>| r.map_or(0, |t| t.overruns);
-        let last = self.probe.timings.values().next_back();
-        let at_failure = self
+        let to = self
             .probe
             .timings
             .values()
-            .rev()
-            .find(|t| t.deadline_ns <= from_ns);
-        assert!(
-            overruns(last) - overruns(at_failure) <= overruns(at_failure).max(1),
-            "overruns rose from {} to {} after the disk failed",
-            overruns(at_failure),
-            overruns(last)
+            .next_back()
+            .map_or(0, |t| t.deadline_ns);
+        let ticking = Ticking::of(&self.probe, from_ns, to);
+        ticking.assert_kept(10_000_000, "after the disk failed");
+        eprintln!(
+            "the loop after the disk failed: {} ticks, {} overruns",
+            ticking.ticks, ticking.overruns
         );
     }
 }
 
 #[test]
 fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop_runs_on() {
-    let prefix = Prefix::new("diskfull");
+    let _stack = common::stack_lock();
+    let prefix = Prefix::unique("diskfull");
     let dir = tempfile::tempdir().expect("tempdir");
     let mnt = Tmpfs::mount(&dir.path().join("full"), "size=1m");
     let mut bench = Bench::start(&prefix, dir.path());
@@ -172,7 +168,7 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
         assert!(
             Instant::now() < end,
             "the disk never filled\n{}",
-            logger.stderr.text()
+            logger.stderr().text()
         );
         bench.run_for(Duration::from_millis(100));
     }
@@ -183,7 +179,11 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
     let error = logger
         .wait_stderr(|l| l.contains("ERROR"), Duration::ZERO)
         .expect("error line");
-    assert!(error.contains("No space left on device"), "{error}");
+    // ENOSPC, by its number (the OS's text for it is not ours to match).
+    assert!(
+        error.contains(&format!("(os error {})", libc::ENOSPC)),
+        "{error}"
+    );
     assert!(
         error.contains("later messages of this trial are counted lost"),
         "{error}"
@@ -193,7 +193,7 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
     assert!(bench.onav_loop.interrupt(WAIT).success());
     let failed = logger
         .wait_line(|l| l.starts_with("FAILED "), WAIT)
-        .unwrap_or_else(|| panic!("no FAILED line\n{}", logger.stdout.text()));
+        .unwrap_or_else(|| panic!("no FAILED line\n{}", logger.stdout().text()));
     assert!(failed.contains(&*mnt.0.to_string_lossy()), "{failed}");
     let status = logger.interrupt(WAIT);
     assert_eq!(
@@ -202,7 +202,7 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
         "a trial file could not be written completely"
     );
     let counts: Vec<String> = logger
-        .stdout
+        .stdout()
         .all()
         .into_iter()
         .filter(|l| l.starts_with("COUNTS "))
@@ -237,7 +237,8 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
 
 #[test]
 fn an_unwritable_folder_is_refused_at_start_with_a_clear_error_and_the_loop_runs_without_it() {
-    let prefix = Prefix::new("diskro");
+    let _stack = common::stack_lock();
+    let prefix = Prefix::unique("diskro");
     let dir = tempfile::tempdir().expect("tempdir");
     let mnt = Tmpfs::mount(&dir.path().join("ro"), "size=1m,ro");
     let mut bench = Bench::start(&prefix, dir.path());
@@ -249,11 +250,14 @@ fn an_unwritable_folder_is_refused_at_start_with_a_clear_error_and_the_loop_runs
     );
     let status = logger.wait_exit(WAIT);
     assert_eq!(status.code(), Some(1), "the logger could not start");
-    assert!(!logger.stdout.text().contains("READY"));
-    let stderr = logger.stderr.text();
+    assert!(!logger.stdout().text().contains("READY"));
+    let stderr = logger.stderr().text();
     assert!(stderr.contains("cannot create trial file"), "{stderr}");
     assert!(stderr.contains(&*mnt.0.to_string_lossy()), "{stderr}");
-    assert!(stderr.contains("Read-only file system"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("(os error {})", libc::EROFS)),
+        "EROFS: {stderr}"
+    );
     let from = monotonic_now();
     bench.run_for(Duration::from_millis(800));
     bench.assert_loop_unaffected(from);

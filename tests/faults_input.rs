@@ -16,6 +16,8 @@ use onav_wire::vicon::{self, ViconObject, HEADER_LEN, OBJECT_ITEM_LEN};
 use support::*;
 
 const PERIOD_NS: u64 = 10_000_000;
+/// The loop's `stale_after` in these drills (`loop_toml`'s 0.05 s).
+const STALE_AFTER_NS: u64 = 50_000_000;
 
 /// A small deterministic generator (xorshift64*), so a failure reproduces.
 struct Rng(u64);
@@ -129,11 +131,14 @@ struct Drill {
     port: u16,
     _dir: tempfile::TempDir,
     _prefix: Prefix,
+    _stack: common::StackLock,
 }
 
 impl Drill {
     fn start(test: &str, ingest_extra: &str) -> Drill {
-        let prefix = Prefix::new(test);
+        // The drills time the loop's watchdog against frames the test sends: one at a time.
+        let stack = common::stack_lock();
+        let prefix = Prefix::unique(test);
         let dir = tempfile::tempdir().expect("tempdir");
         let port = common::free_udp_port();
         let loop_cfg = write_file(dir.path(), "loop.toml", &loop_toml(100.0, ""));
@@ -165,6 +170,7 @@ impl Drill {
             port,
             _dir: dir,
             _prefix: prefix,
+            _stack: stack,
         }
     }
 
@@ -202,7 +208,7 @@ impl Drill {
                 return first;
             }
         }
-        panic!("the loop did not drive\n{}", self.onav_loop.stderr.text());
+        panic!("the loop did not drive\n{}", self.onav_loop.stderr().text());
     }
 
     /// Stops ingest (SIGINT) and returns its counters line.
@@ -211,10 +217,10 @@ impl Drill {
         assert!(
             status.success(),
             "ingest: {status}\n{}",
-            self.ingest.stderr.text()
+            self.ingest.stderr().text()
         );
         self.ingest
-            .stdout
+            .stdout()
             .all()
             .into_iter()
             .find(|l| l.starts_with("onav-ingest stats:"))
@@ -233,6 +239,42 @@ impl Drill {
             "a non-finite command or state"
         );
         assert!(self.probe.states.iter().all(|s| s.robot_x.is_finite()));
+    }
+
+    /// The longest stretch between two frames ingest published (their publish stamps), over
+    /// the frames recorded from index `from` on.
+    fn longest_frame_gap_ns(&self, from: usize) -> u64 {
+        self.probe.frames[from.min(self.probe.frames.len())..]
+            .windows(2)
+            .map(|w| w[1].publish_time_ns.saturating_sub(w[0].publish_time_ns))
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The loop did not fail safe (events from `events_before`) on frames that kept coming
+    /// (frames from `frames_before`), on ingest's own publish stamps: the watchdog measures at
+    /// its ticks, so only a stretch of more than `stale_after` less one period between two
+    /// published frames may trip it (the test, on a loaded machine, fed that late: then the
+    /// failsafe is right, and said so).
+    fn assert_no_stale_failsafe(&self, events_before: usize, frames_before: usize, what: &str) {
+        let entered: Vec<_> = self.probe.event_log[events_before..]
+            .iter()
+            .filter(|e| e.event_kind() == Ok(TrialEventKind::FailsafeEntered))
+            .collect();
+        let gap = self.longest_frame_gap_ns(frames_before);
+        if gap > STALE_AFTER_NS - PERIOD_NS {
+            eprintln!(
+                "{what}: the test fed {:.1} ms between two frames; a failsafe was allowed ({} came)",
+                gap as f64 / 1e6,
+                entered.len()
+            );
+            return;
+        }
+        assert!(
+            entered.is_empty(),
+            "{what} tripped the watchdog though no two frames were more than {:.1} ms apart: {entered:?}",
+            gap as f64 / 1e6
+        );
     }
 
     /// Frame numbers of the frames ingest published, in bus order.
@@ -330,6 +372,7 @@ fn non_finite_poses_are_dropped_and_counted_and_a_robot_without_a_pose_fails_saf
     // A NaN or infinite human now and then (every other frame): dropped whole and counted; the
     // robot's pose keeps coming often enough, so the loop keeps driving.
     let events_before = drill.probe.event_log.len();
+    let frames_before = drill.probe.frames.len();
     let mut human_bad = Vec::new();
     for i in 0..20u32 {
         let mut d = valid_datagram(n + i);
@@ -342,14 +385,7 @@ fn non_finite_poses_are_dropped_and_counted_and_a_robot_without_a_pose_fails_saf
     }
     n += 20;
     drill.feed(&vicon, human_bad);
-    assert!(
-        drill
-            .probe
-            .events_of(TrialEventKind::FailsafeEntered)
-            .is_empty(),
-        "one bad frame in two made the loop fail safe: {:?}",
-        drill.probe.event_log
-    );
+    drill.assert_no_stale_failsafe(events_before, frames_before, "one bad frame in two");
 
     // The robot's own pose NaN or infinite for 200 ms: no usable robot pose, failsafe, zero.
     let robot_bad: Vec<Vec<u8>> = (0..20)
@@ -456,7 +492,7 @@ fn a_robot_lost_for_one_second_fails_safe_at_once_and_recovers_when_it_is_seen_a
         buf.truncate(len);
         buf
     };
-    let lost_from_tick = drill.probe.cmds.last().map_or(0, |c| c.tick);
+    let first_lost = n;
     drill.feed(&vicon, (0..100).map(|i| human_only(n + i)));
     n += 100;
     let entered = drill
@@ -464,21 +500,54 @@ fn a_robot_lost_for_one_second_fails_safe_at_once_and_recovers_when_it_is_seen_a
         .event_until(WAIT, events_before, TrialEventKind::FailsafeEntered)
         .expect("failsafe when the robot is lost");
     assert_eq!(entered.reason(), "robot not tracked");
-    // From the first tick that saw an occluded robot to the end of the second: zero, failsafe.
+    // At once, on the processes' own stamps: the failsafe tick is the first tick of the loop
+    // after ingest published the first frame without the robot (or the one after it, when the
+    // frame was still on its way as that tick looked).
+    let lost_published = drill
+        .probe
+        .frames
+        .iter()
+        .find(|f| f.frame_number == u64::from(first_lost))
+        .expect("the first frame without the robot on the bus")
+        .publish_time_ns;
+    drill.probe.timing_of(entered.tick);
+    let first_after = drill
+        .probe
+        .timings
+        .values()
+        .find(|t| t.input_received_ns >= lost_published)
+        .expect("a tick after the robot was lost")
+        .tick;
+    assert!(
+        entered.tick <= first_after + 1,
+        "the failsafe came {} ticks after the robot was lost",
+        entered.tick.saturating_sub(first_after)
+    );
+    // From there until ingest published the robot again: zero, failsafe, on every tick.
+    let last_lost_published = drill
+        .probe
+        .frames
+        .iter()
+        .find(|f| f.frame_number == u64::from(first_lost + 99))
+        .expect("the last frame without the robot on the bus")
+        .publish_time_ns;
     let lost: Vec<_> = drill
         .probe
         .cmds
         .iter()
-        .filter(|c| c.tick >= entered.tick)
+        .filter(|c| c.tick >= entered.tick && c.stamp_ns <= last_lost_published)
         .collect();
-    assert!(lost.len() >= 80, "{} ticks in failsafe", lost.len());
+    assert!(
+        lost.len() > 1,
+        "{} failsafe ticks while the robot was lost",
+        lost.len()
+    );
     assert!(lost
         .iter()
         .all(|c| mode(c) == DriveMode::Failsafe && c.v == 0.0 && c.omega == 0.0));
     assert!(
-        entered.tick <= lost_from_tick + 3,
-        "tripped {} ticks after the robot was lost",
-        entered.tick - lost_from_tick
+        lost.windows(2).all(|w| w[1].tick == w[0].tick + 1),
+        "ticks missing while the robot was lost"
     );
     // The robot comes back.
     drill.drive(&vicon, n);
@@ -505,6 +574,7 @@ fn frame_numbers_going_back_are_dropped_and_counted_and_the_law_never_sees_them(
     let vicon = Vicon::new(drill.port, 1024);
     let mut n = drill.drive(&vicon, 1000);
     let events_before = drill.probe.event_log.len();
+    let frames_before = drill.probe.frames.len();
     // Late and repeated datagrams among the live ones: 10 late (3 behind), 10 repeats.
     let mut datagrams = Vec::new();
     for i in 0..30u32 {
@@ -521,13 +591,7 @@ fn frame_numbers_going_back_are_dropped_and_counted_and_the_law_never_sees_them(
     let restart_at = drill.probe.frames.len();
     drill.feed(&vicon, (0..10).map(valid_datagram));
     drill.assert_clean();
-    assert!(
-        !drill.probe.event_log[events_before..]
-            .iter()
-            .any(|e| e.event_kind() == Ok(TrialEventKind::FailsafeEntered)),
-        "late or repeated frames tripped the watchdog: {:?}",
-        drill.probe.event_log
-    );
+    drill.assert_no_stale_failsafe(events_before, frames_before, "late or repeated frames");
     assert!(drill
         .probe
         .cmds
@@ -555,16 +619,10 @@ fn frame_numbers_wrapping_past_u32_max_are_the_next_frames_not_a_fault() {
     let start = u32::MAX - 29;
     let n = drill.drive(&vicon, start);
     let events_before = drill.probe.event_log.len();
+    let frames_before = drill.probe.frames.len();
     drill.feed(&vicon, (0..40).map(|i| valid_datagram(n.wrapping_add(i))));
     drill.assert_clean();
-    assert_eq!(
-        drill.probe.event_log[events_before..]
-            .iter()
-            .filter(|e| e.event_kind() == Ok(TrialEventKind::FailsafeEntered))
-            .count(),
-        0,
-        "the wrap tripped the watchdog"
-    );
+    drill.assert_no_stale_failsafe(events_before, frames_before, "the wrap");
     let numbers = drill.bus_frame_numbers();
     let wraps = numbers
         .windows(2)

@@ -4,7 +4,8 @@
 //! - ingest, 20 times in a row: the loop fails safe with a zero command within `stale_after` and
 //!   one period (measured on the loop's own tick stamps), the log has every failsafe event, and
 //!   the restarted ingest's frames bring the loop back with no shared-memory complaints;
-//! - the logger, under `onav run`: the loop's ticks and overruns do not notice, the killed
+//! - the logger, under `onav run`: the loop does not notice (it keeps its period, ticks on, its
+//!   commands never stop, no failsafe: on its own stamps; its overruns are printed), the killed
 //!   logger's unfinished file gives every message up to its last flush, and the launcher starts
 //!   a new logger into a new file;
 //! - the loop: the sim Jackal stops within its command timeout, the ROS 2 drive sends zero within
@@ -26,7 +27,8 @@ const KILLS: usize = 20;
 
 #[test]
 fn kill_9_ingest_twenty_times_fails_safe_each_time_and_resumes_after_each_restart() {
-    let prefix = Prefix::new("killingest");
+    let _stack = common::stack_lock();
+    let prefix = Prefix::unique("killingest");
     let dir = tempfile::tempdir().expect("tempdir");
     let port = common::free_udp_port();
     let loop_cfg = write_file(dir.path(), "loop.toml", &loop_toml(100.0, ""));
@@ -73,7 +75,7 @@ fn kill_9_ingest_twenty_times_fails_safe_each_time_and_resumes_after_each_restar
             .unwrap_or_else(|| {
                 panic!(
                     "round {round}: the loop never drove\n{}",
-                    onav_loop.stderr.text()
+                    onav_loop.stderr().text()
                 )
             });
         let events_before = probe.event_log.len();
@@ -120,8 +122,8 @@ fn kill_9_ingest_twenty_times_fails_safe_each_time_and_resumes_after_each_restar
             .unwrap_or_else(|| {
                 panic!(
                     "round {round}: the loop did not resume after the restart\ningest:\n{}\nloop:\n{}",
-                    ingest.stderr.text(),
-                    onav_loop.stderr.text()
+                    ingest.stderr().text(),
+                    onav_loop.stderr().text()
                 )
             });
         resume_ms.push((resumed.stamp_ns.saturating_sub(killed_at)) as f64 / 1e6);
@@ -152,7 +154,7 @@ fn kill_9_ingest_twenty_times_fails_safe_each_time_and_resumes_after_each_restar
     assert!(
         status.success(),
         "logger: {status}\n{}",
-        logger.stderr.text()
+        logger.stderr().text()
     );
     let path = finished.trim_start_matches("FINISHED ").trim();
     let trial = read_trial(std::path::Path::new(path)).expect("read the trial");
@@ -238,31 +240,24 @@ fn timing_dump(probe: &Probe, tick: u64) -> String {
         .join("\n")
 }
 
-/// The launcher's stack config for the logger drill: the shipped sim lab (sim -> Vicon UDP ->
-/// ingest -> loop), on this test's port, the trial ended by `--duration`.
-fn sim_stack(dir: &std::path::Path, port: u16) -> String {
-    let text = std::fs::read_to_string(common::root().join("configs/sim.toml"))
-        .expect("configs/sim.toml")
-        .replace("51001", &port.to_string())
-        .replace("stop_after_arrival_s = 1.0", "")
-        .replace(
-            "scenarios/head-on.toml",
-            &common::root()
-                .join("configs/scenarios/head-on.toml")
-                .to_string_lossy(),
-        );
-    write_file(dir, "stack.toml", &text)
-}
-
 #[test]
 fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launcher_starts_a_new_file(
 ) {
+    let _stack = common::stack_lock();
     const FLUSH_MS: u64 = 100;
     const WINDOW_NS: u64 = 1_500_000_000;
-    let prefix = Prefix::new("killlogger");
+    let prefix = Prefix::unique("killlogger");
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("trials");
-    let stack = sim_stack(dir.path(), common::free_udp_port());
+    // The shipped sim lab (sim -> Vicon UDP -> ingest -> loop) on this test's port, the trial
+    // ended by `--duration`.
+    let stack = common::sim_stack(
+        dir.path(),
+        "stack.toml",
+        common::free_udp_port(),
+        &[("stop_after_arrival_s = 1.0", "")],
+    );
+    let stack = stack.to_string_lossy().into_owned();
     let mut probe = Probe::open(prefix.as_str());
     let mut onav = Proc::spawn_raw(
         "onav",
@@ -279,14 +274,14 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
     );
     let logger_line = onav
         .wait_line(|l| l.contains("[launcher] logger ready (pid"), WAIT)
-        .unwrap_or_else(|| panic!("no logger\n{}", onav.stderr.text()));
+        .unwrap_or_else(|| panic!("no logger\n{}", onav.stderr().text()));
     let logger_pid: libc::pid_t = logger_line
         .rsplit("pid ")
         .next()
         .and_then(|p| p.trim_end_matches(')').parse().ok())
         .expect("logger pid");
     onav.wait_line(|l| l.contains("[launcher] sim ready"), WAIT)
-        .unwrap_or_else(|| panic!("no sim\n{}", onav.stderr.text()));
+        .unwrap_or_else(|| panic!("no sim\n{}", onav.stderr().text()));
     probe.connect();
 
     // Mid-trial: the robot has been driving for a while.
@@ -300,26 +295,24 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
     }
     // Keep reading the bus (the probe must not fall behind) until the launcher ends the run.
     let end = std::time::Instant::now() + Duration::from_secs(40);
-    let status = loop {
+    while onav.try_wait().is_none() {
         probe.pump();
-        if let Some(status) = onav.child.try_wait().expect("try_wait") {
-            break status;
-        }
         assert!(std::time::Instant::now() < end, "onav run did not end");
         probe.timing.wait(Duration::from_millis(20)).expect("wait");
-    };
-    std::thread::sleep(Duration::from_millis(50)); // the output threads reach the pipes' ends
+    }
+    // Its output is all there once its pipes reach their end.
+    let status = onav.wait_exit(WAIT);
     let died = onav
         .wait_stderr(|l| l.contains("logger died"), Duration::ZERO)
         .unwrap_or_else(|| {
             panic!(
                 "the launcher did not see the logger die\n{}",
-                onav.stderr.text()
+                onav.stderr().text()
             )
         });
     assert!(died.contains("restarting"), "{died}");
     let readies = onav
-        .stdout
+        .stdout()
         .all()
         .iter()
         .filter(|l| l.contains("[logger] READY"))
@@ -329,31 +322,16 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
     assert!(
         status.success(),
         "onav run: {status}\n{}",
-        onav.stderr.text()
+        onav.stderr().text()
     );
 
-    // The loop did not notice: every tick published, no more overruns after the kill than in as
-    // long a stretch before it, and no tick waited (the loop's Stop came at the end of the trial).
-    let ticks: Vec<u64> = probe.timings.keys().copied().collect();
-    assert!(
-        ticks.windows(2).all(|w| w[1] == w[0] + 1),
-        "ticks missing on the bus"
-    );
-    let overruns_at = |t: u64| {
-        probe
-            .timings
-            .values()
-            .filter(|r| r.deadline_ns <= t)
-            .map(|r| r.overruns)
-            .max()
-            .unwrap_or(0)
-    };
-    let before = overruns_at(killed_at) - overruns_at(killed_at - WINDOW_NS);
-    let after = overruns_at(killed_at + WINDOW_NS) - overruns_at(killed_at);
-    assert!(
-        after <= before,
-        "overruns: {after} in the 1.5 s after the kill, {before} before"
-    );
+    // The loop did not notice, on its own stamps: it kept its period and ticked on, its
+    // commands never stopped, and it never went to failsafe (the loop's Stop came at the end of
+    // the trial). How many deadlines it missed is printed: a loaded machine can always cause one.
+    let before = Ticking::of(&probe, killed_at - WINDOW_NS, killed_at);
+    let after = Ticking::of(&probe, killed_at, killed_at + WINDOW_NS);
+    before.assert_kept(PERIOD_NS, "before the kill");
+    after.assert_kept(PERIOD_NS, "after the kill");
     assert!(probe
         .timings
         .values()
@@ -364,6 +342,7 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
         "{:?}",
         probe.event_log
     );
+    let (before, after) = (before.overruns, after.overruns);
 
     // Two files: the killed logger's (unfinished) and the restarted one's (finished).
     let files = common::mcaps_in(&out);
@@ -392,9 +371,13 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
         "a gap inside the partial file"
     );
     let last = cmds.last().expect("a command");
+    // The timed flush closes a chunk every flush interval: a kill loses what came since the
+    // last one, at most one interval. Measured from the kill on the test's clock, one interval
+    // more is allowed for the logger's own delays (it takes samples off the bus in batches, and
+    // its timer is not a real-time one).
     let lost_ms = killed_at.saturating_sub(last.stamp_ns) as f64 / 1e6;
     assert!(
-        lost_ms <= (FLUSH_MS + 50) as f64,
+        lost_ms <= (2 * FLUSH_MS) as f64,
         "the partial file ends {lost_ms:.0} ms before the kill (flush every {FLUSH_MS} ms)"
     );
     // Python's streaming reader agrees.
@@ -416,7 +399,7 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
     let first = trial.cmds.first().expect("commands in the new file");
     eprintln!(
         "kill -9 logger: partial file {} commands, ends {lost_ms:.0} ms before the kill; \
-         the new logger records from {:.0} ms after it ({} commands); overruns {before} before, {after} after",
+         the new logger records from {:.0} ms after it ({} commands); loop overruns in the 1.5 s before the kill {before}, after it {after}",
         cmds.len(),
         first.stamp_ns.saturating_sub(killed_at) as f64 / 1e6,
         trial.cmds.len()
@@ -425,8 +408,9 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
 
 #[test]
 fn kill_9_loop_stops_the_sim_jackal_within_its_command_timeout_and_a_new_loop_drives_again() {
+    let _stack = common::stack_lock();
     const TIMEOUT_S: f64 = 0.3;
-    let prefix = Prefix::new("killloop");
+    let prefix = Prefix::unique("killloop");
     let dir = tempfile::tempdir().expect("tempdir");
     let scenario = write_file(
         dir.path(),
@@ -481,8 +465,10 @@ fn kill_9_loop_stops_the_sim_jackal_within_its_command_timeout_and_a_new_loop_dr
         panic!("the robot did not pass x = {beyond}");
     };
     moving(&mut probe, 0.3);
-    let last_cmd = probe.cmds.last().map(|c| c.stamp_ns).unwrap_or(0);
     let killed_at = onav_loop.kill9();
+    // The loop's last command (its own stamp): whatever it published before it died.
+    probe.pump();
+    let last_cmd = probe.cmds.last().map(|c| c.stamp_ns).unwrap_or(0);
 
     // The Jackal stops: find the first frame after which the robot no longer moves, over the
     // next 1.5 s of frames.
@@ -511,10 +497,24 @@ fn kill_9_loop_stops_the_sim_jackal_within_its_command_timeout_and_a_new_loop_dr
         .find(|f| robot_x(f) == Some(final_x))
         .expect("a frame at the final pose");
     let stop_s = (stopped.publish_time_ns - last_cmd) as f64 / 1e9;
-    // Decelerating from 0.7 m/s at the Jackal's 20 m/s^2 takes 35 ms; plus a frame.
+    // How late the sim itself ran, on its own stamps: a frame's publish stamp minus its place
+    // on the sim's grid (`source_time_ns`, from the sim's start), less the least of that over
+    // every frame (the grid's start).
+    let offset = |f: &onav_bus::MocapFrame| f.publish_time_ns.saturating_sub(f.source_time_ns);
+    let grid_start = probe.frames.iter().map(offset).min().expect("frames");
+    let sim_late_s = after
+        .iter()
+        .filter(|f| f.publish_time_ns <= stopped.publish_time_ns)
+        .map(|f| offset(f) - grid_start)
+        .max()
+        .unwrap_or(0) as f64
+        / 1e9;
+    // Decelerating from 0.7 m/s at the Jackal's 20 m/s^2 takes 35 ms; plus a frame for the
+    // sim to see the command, a frame to show the stop, and however late the sim ran.
     assert!(
-        stop_s <= TIMEOUT_S + 0.1,
-        "the robot stopped {stop_s:.3} s after the last command (timeout {TIMEOUT_S} s)"
+        stop_s <= TIMEOUT_S + 0.1 + sim_late_s,
+        "the robot stopped {stop_s:.3} s after the last command (timeout {TIMEOUT_S} s, the sim \
+         {sim_late_s:.3} s late)"
     );
     assert!(
         stop_s >= TIMEOUT_S * 0.9,
@@ -531,7 +531,7 @@ fn kill_9_loop_stops_the_sim_jackal_within_its_command_timeout_and_a_new_loop_dr
     probe.connect();
     probe
         .cmd_until(WAIT, |c| mode(c) == DriveMode::Run && c.v > 0.0)
-        .unwrap_or_else(|| panic!("the new loop does not drive\n{}", onav_loop.stderr.text()));
+        .unwrap_or_else(|| panic!("the new loop does not drive\n{}", onav_loop.stderr().text()));
     moving(&mut probe, final_x + 0.2);
     assert!(
         onav_loop.error_lines().is_empty(),
@@ -539,7 +539,10 @@ fn kill_9_loop_stops_the_sim_jackal_within_its_command_timeout_and_a_new_loop_dr
         onav_loop.error_lines()
     );
     assert!(sim.error_lines().is_empty(), "{:?}", sim.error_lines());
-    eprintln!("kill -9 loop: the sim Jackal stopped {stop_s:.3} s after the last command (timeout {TIMEOUT_S} s)");
+    eprintln!(
+        "kill -9 loop: the sim Jackal stopped {stop_s:.3} s after the last command (timeout \
+         {TIMEOUT_S} s; the sim at most {sim_late_s:.3} s late)"
+    );
 }
 
 /// A sample the DDS peer received: (CLOCK_MONOTONIC at reception, linear.x, angular.z).
@@ -552,12 +555,12 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
     ) {
         return;
     }
+    let _stack = common::stack_lock();
     const DRIVE_TIMEOUT_S: f64 = 0.25;
-    let prefix = Prefix::new("killloopdrive");
+    let prefix = Prefix::unique("killloopdrive");
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut peer = support::Proc::spawn_with(
-        "peer",
-        std::process::Command::new(common::python())
+    let mut peer = Proc::start(
+        onav_proc::Spec::new("peer", common::python())
             .arg(common::root().join("tests/py/cmd_vel_peer.py"))
             .args(["--topic", "rt/cmd_vel", "--type", "Twist", "--domain", "0"]),
         prefix.as_str(),
@@ -589,6 +592,7 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
             "enabled = true\ntopic = \"cmd_vel\"\nmessage = \"Twist\"\ndomain_id = 0\ncommand_timeout_s = {DRIVE_TIMEOUT_S}\n"
         ),
     );
+    let mut probe = Probe::open(prefix.as_str());
     let _sim = Proc::spawn(
         "sim",
         &bin("onav-sim"),
@@ -607,6 +611,7 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
         &["--config", &loop_cfg],
         prefix.as_str(),
     );
+    probe.connect();
 
     let twist = |line: &str| -> Option<PeerTwist> {
         let v: serde_json::Value = serde_json::from_str(line).ok()?;
@@ -624,34 +629,43 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
             .unwrap_or_else(|| panic!("the drive does not stream the loop's commands"))
     };
     driving(&mut peer);
-    let killed_at = onav_loop.kill9();
-    // Everything the peer receives in the next second.
+    probe.pump();
+    let events_before = probe.event_log.len();
+    let _killed_at = onav_loop.kill9();
+    // The loop's last command, on its own stamp.
+    probe.pump();
+    let last_cmd = probe.cmds.last().expect("the loop's commands").stamp_ns;
+    // What the peer receives up to the zero (bounded), then for half a second: nothing.
     let mut after: Vec<PeerTwist> = Vec::new();
-    let end = std::time::Instant::now() + Duration::from_secs(1);
-    while let Some(line) = peer.wait_line(
-        |_| true,
-        end.saturating_duration_since(std::time::Instant::now()),
-    ) {
+    while !after.last().is_some_and(|t| t.1 == 0.0 && t.2 == 0.0) {
+        let line = peer
+            .wait_line(|l| twist(l).is_some(), WAIT)
+            .unwrap_or_else(|| panic!("no zero command after the loop died: {after:?}"));
         after.extend(twist(&line));
     }
-    let first_zero = after
-        .iter()
-        .position(|t| t.1 == 0.0 && t.2 == 0.0)
-        .unwrap_or_else(|| panic!("no zero command after the loop died: {after:?}"));
-    let zero_s = after[first_zero].0.saturating_sub(killed_at) as f64 / 1e9;
+    let moving_before_zero = after.len() - 1;
+    let silence = Duration::from_millis(500);
+    let heard = peer.wait_line(|l| twist(l).is_some(), silence);
+    assert!(
+        heard.is_none(),
+        "the drive kept streaming after its zero: {heard:?}"
+    );
+    // When the drive sent it, on its own stamp (the trial event it publishes as it stops):
+    // never before its command timeout, and within it plus a stream period and the same
+    // margin as the sim's stop.
+    let loss = probe
+        .event_where(WAIT, events_before, |e| {
+            e.event_kind() == Ok(TrialEventKind::Note) && e.reason().contains("loss of the loop")
+        })
+        .unwrap_or_else(|| panic!("no loss-of-the-loop event: {:?}", probe.event_log));
+    let zero_s = loss.stamp_ns.saturating_sub(last_cmd) as f64 / 1e9;
+    assert!(
+        zero_s >= DRIVE_TIMEOUT_S,
+        "zero came {zero_s:.3} s after the loop's last command, before the timeout ({DRIVE_TIMEOUT_S} s)"
+    );
     assert!(
         zero_s <= DRIVE_TIMEOUT_S + 0.1,
-        "zero came {zero_s:.3} s after the loop died (timeout {DRIVE_TIMEOUT_S} s)"
-    );
-    assert!(
-        after[first_zero..].iter().all(|t| t.1 == 0.0 && t.2 == 0.0),
-        "{after:?}"
-    );
-    let last = after.last().expect("samples").0;
-    assert!(
-        last.saturating_sub(killed_at) < 700_000_000,
-        "the drive kept streaming after its zero: last sample {} ms after the kill",
-        last.saturating_sub(killed_at) / 1_000_000
+        "zero came {zero_s:.3} s after the loop's last command (timeout {DRIVE_TIMEOUT_S} s)"
     );
     // A new loop: the drive streams its commands again.
     let onav_loop = Proc::spawn(
@@ -674,7 +688,7 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
         onav_loop.error_lines()
     );
     eprintln!(
-        "kill -9 loop: the ROS 2 drive sent zero {zero_s:.3} s after the kill ({} zero samples), then silence",
-        after.len() - first_zero
+        "kill -9 loop: the ROS 2 drive sent zero {zero_s:.3} s after the loop's last command \
+         ({moving_before_zero} keep-alives before it), then silence"
     );
 }

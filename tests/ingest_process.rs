@@ -2,107 +2,21 @@
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
 
-use std::io::{BufRead, BufReader};
 use std::net::{SocketAddr, UdpSocket};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
+use common::{free_udp_port, Prefix};
 use onav_bus::ipc::{Bus, Subscriber, PREFIX_ENV};
 use onav_bus::{Body, MocapFrame};
 use onav_wire::vicon::{self, ViconObject};
+use support::{field, Ingest};
+
+mod common;
+mod support;
 
 const BUFFER_SIZE: usize = 512;
-const STARTUP: Duration = Duration::from_secs(30);
 const FRAME_WAIT: Duration = Duration::from_secs(10);
-
-/// A running `onav-ingest`, killed if the test fails before stopping it (its log is then printed).
-struct Ingest {
-    child: Child,
-    lines: Receiver<String>,
-    log: std::path::PathBuf,
-}
-
-impl Ingest {
-    /// Starts the binary; its stderr goes to `log.txt` next to the config.
-    fn start(prefix: &str, config: &std::path::Path, port: u16) -> Ingest {
-        let log = config.with_file_name("log.txt");
-        let stderr = std::fs::File::create(&log).expect("log file");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_onav-ingest"))
-            .arg("--config")
-            .arg(config)
-            .arg("--port")
-            .arg(port.to_string())
-            .env(PREFIX_ENV, prefix)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::piped())
-            .stderr(stderr)
-            .spawn()
-            .expect("spawn onav-ingest");
-        let stdout = child.stdout.take().expect("stdout piped");
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        Ingest { child, lines, log }
-    }
-
-    /// The next stdout line that starts with `prefix`, within `timeout`.
-    fn line_starting(&self, prefix: &str, timeout: Duration) -> String {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) if line.starts_with(prefix) => return line,
-                Ok(_) => {}
-                Err(RecvTimeoutError::Timeout) => panic!("no {prefix:?} line within {timeout:?}"),
-                Err(RecvTimeoutError::Disconnected) => {
-                    panic!("onav-ingest closed stdout before {prefix:?}")
-                }
-            }
-        }
-    }
-
-    /// Sends `signal`, then returns the exit code and the stats line within a bounded wait.
-    fn stop(mut self, signal: libc::c_int) -> (i32, String) {
-        // SAFETY: kill(2) on our own child's pid; no memory is involved.
-        let rc = unsafe { libc::kill(self.child.id() as libc::pid_t, signal) };
-        assert_eq!(rc, 0, "kill({signal}) failed");
-        let stats = self.line_starting("onav-ingest stats:", FRAME_WAIT);
-        // Stdout closes when the process exits.
-        loop {
-            match self.lines.recv_timeout(FRAME_WAIT) {
-                Ok(_) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
-                Err(RecvTimeoutError::Timeout) => panic!("onav-ingest did not exit after SIGTERM"),
-            }
-        }
-        let status = self.child.wait().expect("wait");
-        (status.code().unwrap_or(-1), stats)
-    }
-}
-
-impl Drop for Ingest {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        if std::thread::panicking() {
-            let log = std::fs::read_to_string(&self.log).unwrap_or_default();
-            eprintln!("--- onav-ingest stderr ---\n{log}");
-        }
-    }
-}
-
-fn free_udp_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .expect("a free UDP port")
-}
 
 fn datagram(frame_number: u32, objects: &[ViconObject]) -> Vec<u8> {
     let mut buf = vec![0u8; BUFFER_SIZE];
@@ -124,25 +38,9 @@ fn next_frame(sub: &mut Subscriber<MocapFrame>) -> MocapFrame {
     }
 }
 
-/// An iceoryx2 prefix no other test or run shares.
-fn unique_prefix(test: &str) -> String {
-    format!(
-        "onav_test_ingest_{test}_{}_{}_",
-        std::process::id(),
-        onav_bus::monotonic_ns() % 1_000_000_000
-    )
-}
-
-fn stat(line: &str, key: &str) -> u64 {
-    line.split_whitespace()
-        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("no {key} in {line:?}"))
-}
-
 #[test]
 fn ingest_publishes_vicon_datagrams_as_frames_and_drops_the_bad_ones() {
-    let prefix = unique_prefix("udp");
+    let prefix = Prefix::unique("udp");
     let dir = tempfile::tempdir().expect("tempdir");
     let config = dir.path().join("stack.toml");
     std::fs::write(
@@ -154,10 +52,10 @@ fn ingest_publishes_vicon_datagrams_as_frames_and_drops_the_bad_ones() {
     )
     .expect("write config");
     let port = free_udp_port();
-    let ingest = Ingest::start(&prefix, &config, port);
-    ingest.line_starting("READY", STARTUP);
+    let port_text = port.to_string();
+    let ingest = Ingest::start(prefix.as_str(), &config, &["--port", &port_text]);
 
-    let bus = Bus::open_with_prefix("ingest-test", &prefix).expect("bus");
+    let bus = Bus::open_with_prefix("ingest-test", prefix.as_str()).expect("bus");
     let mut sub = bus.mocap_subscriber().expect("subscriber");
     let vicon = UdpSocket::bind("127.0.0.1:0").expect("sender socket");
     let to: SocketAddr = ([127, 0, 0, 1], port).into();
@@ -240,15 +138,23 @@ fn ingest_publishes_vicon_datagrams_as_frames_and_drops_the_bad_ones() {
 
     let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "exit code; stats {stats}");
-    assert_eq!(stat(&stats, "frames_published"), 4, "{stats}");
-    assert_eq!(stat(&stats, "malformed"), 6, "{stats}");
-    assert_eq!(stat(&stats, "repeated"), 1, "{stats}");
-    assert_eq!(stat(&stats, "reordered"), 1, "{stats}");
-    assert_eq!(stat(&stats, "gaps"), 1, "{stats}");
-    assert_eq!(stat(&stats, "missed_frames"), 7, "{stats}");
+    assert_eq!(field(&stats, "frames_published").unwrap(), 4, "{stats}");
+    assert_eq!(field(&stats, "malformed").unwrap(), 6, "{stats}");
+    assert_eq!(field(&stats, "repeated").unwrap(), 1, "{stats}");
+    assert_eq!(field(&stats, "reordered").unwrap(), 1, "{stats}");
+    assert_eq!(field(&stats, "gaps").unwrap(), 1, "{stats}");
+    assert_eq!(field(&stats, "missed_frames").unwrap(), 7, "{stats}");
     let rejected = u64::from(stranger.is_some());
-    assert_eq!(stat(&stats, "rejected_source"), rejected, "{stats}");
-    assert_eq!(stat(&stats, "datagrams"), 12 + rejected, "{stats}");
+    assert_eq!(
+        field(&stats, "rejected_source").unwrap(),
+        rejected,
+        "{stats}"
+    );
+    assert_eq!(
+        field(&stats, "datagrams").unwrap(),
+        12 + rejected,
+        "{stats}"
+    );
 }
 
 #[test]
@@ -259,10 +165,7 @@ fn a_bad_config_is_refused_naming_the_field() {
     let out = Command::new(env!("CARGO_BIN_EXE_onav-ingest"))
         .arg("--config")
         .arg(&config)
-        .env(
-            PREFIX_ENV,
-            format!("onav_test_badcfg_{}_", std::process::id()),
-        )
+        .env(PREFIX_ENV, Prefix::unique("badcfg").as_str())
         .output()
         .expect("run onav-ingest");
     assert!(!out.status.success());
@@ -277,9 +180,10 @@ fn sigint_stops_ingest_with_exit_0_and_its_counters() {
     let config = dir.path().join("ingest.toml");
     // A bare ingest config (what the launcher writes from the stack's [ingest] table).
     std::fs::write(&config, "bind = \"127.0.0.1\"\nbodies = [\"jackal\"]\n").expect("write");
-    let ingest = Ingest::start(&unique_prefix("sigint"), &config, free_udp_port());
-    ingest.line_starting("READY", STARTUP);
+    let prefix = Prefix::unique("sigint");
+    let port = free_udp_port().to_string();
+    let ingest = Ingest::start(prefix.as_str(), &config, &["--port", &port]);
     let (code, stats) = ingest.stop(libc::SIGINT);
     assert_eq!(code, 0, "{stats}");
-    assert_eq!(stat(&stats, "datagrams"), 0, "{stats}");
+    assert_eq!(field(&stats, "datagrams").unwrap(), 0, "{stats}");
 }

@@ -1,76 +1,37 @@
 //! The whole edge: a VRPN test server -> the real `onav-ingest` -> the real `onav-loop`, on one
 //! iceoryx2 prefix. The loop must go to failsafe while the VRPN server is gone and run again after
 //! it is back (its DriveCommand mode, read off the bus).
-//!
-//! `onav-loop` belongs to the rt-loop crate; this test uses the binary next to `onav-ingest` in the
-//! target directory (a workspace build puts it there) and says so and passes when it is missing.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
 
+mod common;
+mod support;
 mod vrpn_support;
 
-use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
-use onav_bus::ipc::{Bus, Subscriber, PREFIX_ENV};
+use common::Prefix;
+use onav_bus::ipc::{Bus, Subscriber};
 use onav_bus::{DriveCommand, DriveMode};
+use support::{Ingest, Proc};
 use vrpn_support::*;
 
-/// `onav-loop`, as cargo built it for this test run.
-fn loop_binary() -> Option<PathBuf> {
-    Some(PathBuf::from(env!("CARGO_BIN_EXE_onav-loop")))
-}
-
-/// A running `onav-loop`, killed on drop.
-struct Loop {
-    child: Child,
-}
-
-impl Drop for Loop {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start_loop(binary: &PathBuf, prefix: &str, dir: &std::path::Path) -> Loop {
+/// Starts `onav-loop` (100 Hz, stale after 50 ms) under `prefix`, READY awaited.
+fn start_loop(prefix: &str, dir: &std::path::Path) -> Proc {
     let config = dir.join("loop.toml");
     std::fs::write(
         &config,
         "rate_hz = 100\nrobot = \"jackal\"\ngoal = [0.0, 6.1]\nstale_after_s = 0.05\n",
     )
     .unwrap();
-    let mut child = Command::new(binary)
-        .arg("--config")
-        .arg(&config)
-        .env(PREFIX_ENV, prefix)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("spawn onav-loop");
-    let stdout = child.stdout.take().unwrap();
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let deadline = Instant::now() + STARTUP;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(line) if line == "READY" => break,
-            Ok(_) => {}
-            Err(e) => panic!("onav-loop not READY within {STARTUP:?}: {e}"),
-        }
-    }
-    Loop { child }
+    Proc::spawn(
+        "loop",
+        &support::bin("onav-loop"),
+        &["--config", config.to_str().unwrap()],
+        prefix,
+    )
 }
 
 /// The next command in `mode`, within [`WAIT`].
@@ -91,28 +52,24 @@ fn command_in(sub: &mut Subscriber<DriveCommand>, mode: DriveMode) -> DriveComma
 
 #[test]
 fn the_loop_goes_to_failsafe_while_the_vrpn_server_is_gone_and_resumes_after() {
-    let Some(binary) = loop_binary() else {
-        eprintln!("onav-loop is not built next to onav-ingest: loop failsafe test not run");
-        return;
-    };
+    // The loop's watchdog against a server going away: one stack at a time.
+    let _stack = common::stack_lock();
     let dir = tempfile::tempdir().unwrap();
-    let prefix = unique_prefix("loop");
+    let prefix = Prefix::unique("loop");
     let server = Server::bind();
     let port = server.port;
     let extra = "reconnect_min_s = 0.05\nreconnect_max_s = 0.2\n";
     let config = write_config(dir.path(), port, extra);
-    let ingest = Ingest::start(&prefix, &config);
-    ingest.line_starting("READY", STARTUP);
-    let _loop = start_loop(&binary, &prefix, dir.path());
-    let bus = Bus::open_with_prefix("vrpn-loop-test", &prefix).unwrap();
+    let ingest = Ingest::start(prefix.as_str(), &config, &[]);
+    let _loop = start_loop(prefix.as_str(), dir.path());
+    let bus = Bus::open_with_prefix("vrpn-loop-test", prefix.as_str()).unwrap();
     let mut commands = bus.cmd_subscriber().unwrap();
 
     // Set by the test once the loop runs: the server then goes away.
     let leave = Arc::new(AtomicBool::new(false));
     let leave_server = Arc::clone(&leave);
-    // Set by the server once its connection and listener are closed.
-    let gone = Arc::new(AtomicBool::new(false));
-    let gone_server = Arc::clone(&gone);
+    // Said by the server once its connection and listener are closed.
+    let (gone_tx, gone_rx) = mpsc::channel::<()>();
     let (back_tx, back_rx) = mpsc::channel::<()>();
     let stop = Arc::new(AtomicBool::new(false));
     let stop_server = Arc::clone(&stop);
@@ -122,7 +79,7 @@ fn the_loop_goes_to_failsafe_while_the_vrpn_server_is_gone_and_resumes_after() {
         let next = peer.stream_until(1, &|_| leave_server.load(Ordering::SeqCst));
         drop(peer);
         drop(server);
-        gone_server.store(true, Ordering::SeqCst);
+        let _ = gone_tx.send(());
         back_rx.recv_timeout(WAIT).expect("told to come back");
         let server = Server::rebind(port);
         let mut peer = server.accept();
@@ -131,6 +88,9 @@ fn the_loop_goes_to_failsafe_while_the_vrpn_server_is_gone_and_resumes_after() {
     });
 
     command_in(&mut commands, DriveMode::Run);
+    // Until now the server streams: a failsafe stamped before this would be one the loop
+    // entered while frames were coming.
+    let leaving_at = onav_bus::monotonic_ns();
     leave.store(true, Ordering::SeqCst);
     let failsafe = command_in(&mut commands, DriveMode::Failsafe);
     assert_eq!(
@@ -139,16 +99,19 @@ fn the_loop_goes_to_failsafe_while_the_vrpn_server_is_gone_and_resumes_after() {
         "failsafe commands zero"
     );
     assert!(
-        gone.load(Ordering::SeqCst),
-        "failsafe only once the server is gone"
+        failsafe.stamp_ns > leaving_at,
+        "failsafe only once the server is going: {} ms before",
+        (leaving_at - failsafe.stamp_ns) as f64 / 1e6
     );
+    // The server has gone (its connection and listener closed) before it is told to come back.
+    gone_rx.recv_timeout(WAIT).expect("the server went");
     back_tx.send(()).unwrap();
     let resumed = command_in(&mut commands, DriveMode::Run);
     assert!(resumed.seq > failsafe.seq);
     stop.store(true, Ordering::SeqCst);
     server_thread.join().unwrap();
 
-    let (code, stats) = ingest.stop();
+    let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert_eq!(stat(&stats, "connects"), 2, "{stats}");
 }

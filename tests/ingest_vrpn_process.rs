@@ -4,32 +4,37 @@
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
 
+mod common;
+mod support;
 mod vrpn_support;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
+use common::Prefix;
 use onav_bus::ipc::Bus;
 use onav_bus::{Body, MocapFrame};
 use onav_wire::vrpn::{self, MessageBody};
+use support::Ingest;
 use vrpn_support::*;
 
 /// Starts ingest on a config and opens a subscriber on its bus.
-fn start(test: &str, dir: &tempfile::TempDir, port: u16, extra: &str) -> (Ingest, Bus) {
-    let prefix = unique_prefix(test);
+/// Starts ingest on a config and opens a bus on its prefix; the prefix (removed when dropped)
+/// comes first, so a `let (prefix, ingest, bus)` drops it last.
+fn start(test: &str, dir: &tempfile::TempDir, port: u16, extra: &str) -> (Prefix, Ingest, Bus) {
+    let prefix = Prefix::unique(test);
     let config = write_config(dir.path(), port, extra);
-    let ingest = Ingest::start(&prefix, &config);
-    ingest.line_starting("READY", STARTUP);
-    let bus = Bus::open_with_prefix("vrpn-test", &prefix).expect("bus");
-    (ingest, bus)
+    let ingest = Ingest::start(prefix.as_str(), &config, &[]);
+    let bus = Bus::open_with_prefix("vrpn-test", prefix.as_str()).expect("bus");
+    (prefix, ingest, bus)
 }
 
 #[test]
 fn vrpn_reports_become_frames_with_positions_and_wxyz_quaternions() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::bind();
-    let (ingest, bus) = start("normal", &dir, server.port, "");
+    let (_prefix, ingest, bus) = start("normal", &dir, server.port, "");
     let mut sub = bus.mocap_subscriber().unwrap();
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -77,7 +82,7 @@ fn vrpn_reports_become_frames_with_positions_and_wxyz_quaternions() {
         assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
     }
 
-    let (code, stats) = ingest.stop();
+    let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert_eq!(stat(&stats, "malformed"), 0, "{stats}");
     assert_eq!(stat(&stats, "connects"), 1, "{stats}");
@@ -95,7 +100,7 @@ fn the_client_reconnects_after_the_server_goes_and_flags_the_bodies_meanwhile() 
     let server = Server::bind();
     let port = server.port;
     let extra = "occluded_after_s = 0.1\nreconnect_min_s = 0.05\nreconnect_max_s = 0.2\n";
-    let (ingest, bus) = start("reconnect", &dir, port, extra);
+    let (_prefix, ingest, bus) = start("reconnect", &dir, port, extra);
     let mut sub = bus.mocap_subscriber().unwrap();
 
     let (back_tx, back_rx) = mpsc::channel::<()>();
@@ -140,7 +145,7 @@ fn the_client_reconnects_after_the_server_goes_and_flags_the_bodies_meanwhile() 
         assert_frame_is_what_was_sent(frame);
     }
 
-    let (code, stats) = ingest.stop();
+    let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert_eq!(stat(&stats, "connects"), 2, "{stats}");
     assert!(stat(&stats, "disconnects") >= 1, "{stats}");
@@ -154,7 +159,7 @@ fn the_client_reconnects_after_the_server_goes_and_flags_the_bodies_meanwhile() 
 fn malformed_messages_are_counted_and_dropped_and_no_bad_frame_reaches_the_bus() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::bind();
-    let (ingest, bus) = start("malformed", &dir, server.port, "reconnect_min_s = 0.05\n");
+    let (_prefix, ingest, bus) = start("malformed", &dir, server.port, "reconnect_min_s = 0.05\n");
     let mut sub = bus.mocap_subscriber().unwrap();
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -228,7 +233,7 @@ fn malformed_messages_are_counted_and_dropped_and_no_bad_frame_reaches_the_bus()
         );
     }
 
-    let (code, stats) = ingest.stop();
+    let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert_eq!(
         stat(&stats, "malformed"),
@@ -245,10 +250,11 @@ fn a_slow_server_trickling_bytes_and_pausing_is_followed() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::bind();
     let extra = "occluded_after_s = 0.5\nsilence_timeout_s = 10\n";
-    let (ingest, bus) = start("slow", &dir, server.port, extra);
+    let (_prefix, ingest, bus) = start("slow", &dir, server.port, extra);
     let mut sub = bus.mocap_subscriber().unwrap();
 
     let (resume_tx, resume_rx) = mpsc::channel::<()>();
+    let (read_tx, read_rx) = mpsc::channel::<()>();
     let server_thread = std::thread::spawn(move || {
         // Every byte on its own, the cookie included.
         let mut peer = server.accept_trickled(Some((1, Duration::from_micros(200))));
@@ -264,7 +270,9 @@ fn a_slow_server_trickling_bytes_and_pausing_is_followed() {
             assert!(peer.batch(k));
         }
         // Keep the connection until the test has read the last frame.
-        std::thread::sleep(Duration::from_millis(300));
+        read_rx
+            .recv_timeout(WAIT)
+            .expect("told the last frame was read");
     });
 
     let mut seen = Vec::new();
@@ -283,12 +291,13 @@ fn a_slow_server_trickling_bytes_and_pausing_is_followed() {
     frame_where(&mut sub, &mut seen, "batch 6 tracked", |f| {
         all_tracked(f) && f.bodies()[0].pos == jackal_pos(6)
     });
+    read_tx.send(()).unwrap();
     server_thread.join().unwrap();
     for frame in &seen {
         assert_frame_is_what_was_sent(frame);
     }
 
-    let (code, stats) = ingest.stop();
+    let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert_eq!(
         stat(&stats, "connects"),
@@ -308,7 +317,7 @@ fn a_server_silent_past_the_timeout_is_dropped_and_reconnected() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::bind();
     let extra = "silence_timeout_s = 0.3\nreconnect_min_s = 0.05\n";
-    let (ingest, bus) = start("silent", &dir, server.port, extra);
+    let (_prefix, ingest, bus) = start("silent", &dir, server.port, extra);
     let mut sub = bus.mocap_subscriber().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let stop_server = Arc::clone(&stop);
@@ -335,7 +344,7 @@ fn a_server_silent_past_the_timeout_is_dropped_and_reconnected() {
     for frame in &seen {
         assert_frame_is_what_was_sent(frame);
     }
-    let (code, stats) = ingest.stop();
+    let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert_eq!(stat(&stats, "connects"), 2, "{stats}");
     assert!(stat(&stats, "disconnects") >= 1, "{stats}");
@@ -346,7 +355,7 @@ fn a_server_that_is_not_vrpn_is_refused_and_retried() {
     let dir = tempfile::tempdir().unwrap();
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let port = listener.local_addr().unwrap().port();
-    let (ingest, bus) = start("notvrpn", &dir, port, "reconnect_min_s = 0.05\n");
+    let (_prefix, ingest, bus) = start("notvrpn", &dir, port, "reconnect_min_s = 0.05\n");
     let mut sub = bus.mocap_subscriber().unwrap();
     let server_thread = std::thread::spawn(move || {
         use std::io::{Read, Write};
@@ -369,7 +378,7 @@ fn a_server_that_is_not_vrpn_is_refused_and_retried() {
         "a frame, nothing tracked",
         none_tracked,
     );
-    let (code, stats) = ingest.stop();
+    let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert!(stat(&stats, "handshake_failures") >= 1, "{stats}");
     assert_eq!(stat(&stats, "connects"), 0, "{stats}");
@@ -387,7 +396,7 @@ fn a_bad_vrpn_config_is_refused_naming_the_field() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_onav-ingest"))
         .arg("--config")
         .arg(&path)
-        .env(onav_bus::ipc::PREFIX_ENV, unique_prefix("badcfg"))
+        .env(onav_bus::ipc::PREFIX_ENV, Prefix::unique("badcfg").as_str())
         .output()
         .unwrap();
     assert!(!out.status.success());

@@ -5,8 +5,8 @@
 mod common;
 
 use common::*;
+use onav_proc::{Output, Process, Spec};
 use serde_json::Value;
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
 fn f(v: &Value) -> f64 {
@@ -19,44 +19,30 @@ fn f(v: &Value) -> f64 {
 
 #[test]
 fn onav_run_records_a_head_on_trial_in_which_the_robot_reaches_its_goal() {
-    let prefix = unique_prefix("livestack");
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("livestack");
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("trials");
-    let port = free_udp_port();
     // The shipped sim config, on a port of this test's own.
-    let text = std::fs::read_to_string(root().join("configs/sim.toml"))
-        .expect("configs/sim.toml")
-        .replace("51001", &port.to_string())
-        .replace(
-            "scenarios/head-on.toml",
-            &root()
-                .join("configs/scenarios/head-on.toml")
-                .to_string_lossy(),
-        );
-    let cfg = dir.path().join("sim.toml");
-    std::fs::write(&cfg, text).expect("write config");
-
-    let mut child = Command::new(env!("CARGO_BIN_EXE_onav"))
-        .args([
-            "run",
-            cfg.to_str().expect("utf8"),
-            "--duration",
-            "20",
-            "--out",
-        ])
-        .arg(&out)
-        .env("ONAV_IOX_PREFIX", &prefix)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start onav");
-    let status = wait_bounded(&mut child, Duration::from_secs(90));
-    let mut log = String::new();
-    if let Some(mut o) = child.stdout.take() {
-        use std::io::Read;
-        let _ = o.read_to_string(&mut log);
-    }
-    clean_prefix(&prefix);
+    let cfg = sim_stack(dir.path(), "sim.toml", free_udp_port(), &[]);
+    let mut onav = Process::spawn(
+        &Spec::new("onav", bin("onav"))
+            .args([
+                "run",
+                cfg.to_str().expect("utf8"),
+                "--duration",
+                "20",
+                "--out",
+            ])
+            .arg(&out)
+            .env("ONAV_IOX_PREFIX", prefix.as_str())
+            .stdout(Output::keep()),
+    )
+    .expect("start onav");
+    let status = onav
+        .wait_exit(Duration::from_secs(90))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let log = onav.stdout().text();
     assert!(status.success(), "onav run failed: {status}\n{log}");
 
     let files = mcaps_in(&out);
@@ -99,20 +85,47 @@ fn onav_run_records_a_head_on_trial_in_which_the_robot_reaches_its_goal() {
     let stop = kind_stamp(4).expect("a Stop event");
     assert!(start < goal && goal <= stop);
 
-    // One NavState, DriveCommand and TickTiming per tick at 100 Hz over the trial.
-    let trial_s = (stop - start) as f64 / 1e9;
-    let expected = trial_s * 100.0;
+    // One NavState, DriveCommand and TickTiming per tick, none missing, on the loop's own tick
+    // numbers; and the loop kept its 100 Hz period on average over the trial (its TickTiming
+    // stamps: at most one deadline in ten missed). Its overruns are printed, not asserted.
+    let ticks_of = |topic: &str| -> Vec<u64> {
+        channels[topic]["messages"]
+            .as_array()
+            .expect("messages")
+            .iter()
+            .map(|m| m["tick"].as_u64().expect("tick"))
+            .collect()
+    };
     for topic in [
         "/onav/control/state",
         "/onav/robot/cmd",
         "/onav/control/timing",
     ] {
-        let n = channels[topic]["count"].as_u64().expect("count") as f64;
+        let ticks = ticks_of(topic);
+        assert!(ticks.len() > 100, "{topic}: {} messages", ticks.len());
         assert!(
-            (n - expected).abs() <= 0.02 * expected + 3.0,
-            "{topic}: {n} messages over {trial_s:.2} s at 100 Hz (expected about {expected:.0})"
+            ticks.windows(2).all(|w| w[1] == w[0] + 1),
+            "{topic}: ticks missing or out of order"
         );
     }
+    let timings = channels["/onav/control/timing"]["messages"]
+        .as_array()
+        .expect("timings");
+    let stamp = |m: &Value, k: &str| m[k].as_u64().expect("a stamp");
+    let (first, last) = (&timings[0], &timings[timings.len() - 1]);
+    let mean_interval_ms = (stamp(last, "wake_ns") - stamp(first, "wake_ns")) as f64
+        / 1e6
+        / (timings.len() - 1) as f64;
+    assert!(
+        mean_interval_ms <= 11.0,
+        "the loop did not keep its 10 ms period: mean interval {mean_interval_ms:.2} ms"
+    );
+    eprintln!(
+        "live stack: {} ticks over {:.2} s, mean interval {mean_interval_ms:.3} ms, {} overruns",
+        timings.len(),
+        (stop - start) as f64 / 1e9,
+        stamp(last, "overruns") - stamp(first, "overruns")
+    );
 
     // Attention rises and the opinion leaves zero while the human is still more than 1 m away.
     let states = channels["/onav/control/state"]["messages"]

@@ -12,8 +12,9 @@
 //!
 //! (`ONAV_LOAD_FIFO=80` runs the loop at SCHED_FIFO 80, as in the lab; it needs root.)
 //!
-//! The test asserts what must hold whatever the machine: every datagram parsed, every frame and
-//! tick accounted for (written or counted as dropped), a complete file. Zero drops and zero
+//! The test asserts what must hold whatever the machine: every datagram parsed, every frame
+//! ingest published (by its own count) accounted for in the log (written or counted as
+//! dropped), a complete file. Zero drops and zero
 //! overruns are asserted only with `ONAV_LOAD_STRICT=1` (a quiet machine, release build): on a
 //! shared 2-core VM running debug binaries they are measured and printed, not promised.
 
@@ -36,7 +37,8 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(60.0);
     let strict = std::env::var_os("ONAV_LOAD_STRICT").is_some();
-    let prefix = Prefix::new("load");
+    let _stack = common::stack_lock();
+    let prefix = Prefix::unique("load");
     let dir = tempfile::tempdir().expect("tempdir");
     let port = common::free_udp_port();
     let bodies = lab_bodies(BODIES - 1);
@@ -77,35 +79,42 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
     while started.elapsed() < Duration::from_secs_f64(seconds) {
         for p in [&mut logger, &mut onav_loop, &mut ingest] {
             assert!(
-                p.child.try_wait().expect("try_wait").is_none(),
+                p.try_wait().is_none(),
                 "{} died\n{}",
                 p.name,
-                p.stderr.text()
+                p.stderr().text()
             );
         }
         std::thread::sleep(Duration::from_millis(200));
     }
     let sent = vicon.stop();
+    // Ingest first: its count of what it published is then final, and every frame of it came
+    // before the loop's Stop, which ends the trial file.
+    let ingest_status = ingest.interrupt(WAIT);
+    assert!(ingest_status.success());
     assert!(onav_loop.interrupt(WAIT).success());
     let finished = logger
         .wait_line(|l| l.starts_with("FINISHED "), WAIT)
-        .unwrap_or_else(|| panic!("the trial file was not finished\n{}", logger.stderr.text()));
-    let ingest_status = ingest.interrupt(WAIT);
-    assert!(ingest_status.success());
+        .unwrap_or_else(|| {
+            panic!(
+                "the trial file was not finished\n{}",
+                logger.stderr().text()
+            )
+        });
     let logger_status = logger.interrupt(WAIT);
     assert!(
         logger_status.success(),
         "logger: {logger_status}\n{}",
-        logger.stderr.text()
+        logger.stderr().text()
     );
     let stats = ingest
-        .stdout
+        .stdout()
         .all()
         .into_iter()
         .find(|l| l.starts_with("onav-ingest stats:"))
         .expect("ingest stats");
     let counts: Vec<String> = logger
-        .stdout
+        .stdout()
         .all()
         .into_iter()
         .filter(|l| l.starts_with("COUNTS "))
@@ -118,7 +127,7 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
             .unwrap_or_else(|| panic!("no {key} for {topic}: {counts:?}"))
     };
     let queue_warnings: Vec<String> = logger
-        .stderr
+        .stderr()
         .all()
         .into_iter()
         .filter(|l| l.contains("dropped on a full queue"))
@@ -143,15 +152,26 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
     );
     // The loop used 32-body frames: every state saw the 31 humans' frame (not a partial one).
     assert!(trial.frames.iter().all(|f| f.body_count as usize == BODIES));
-    // Every frame and tick is in the log or counted as dropped (no silent loss).
+    // Every frame ingest published (its own count; its seq counts them from 0) is in the log or
+    // counted as dropped by the logger: no silent loss. Frames sent before the logger first
+    // looked at ingest's new publisher (iceoryx2 0.10 can lose those, see onav_bus::ipc) are
+    // the `first_seq` ones before the log's first frame: printed, and none with
+    // ONAV_LOAD_STRICT.
+    let published = field(&stats, "frames_published").expect("frames_published");
     let frames_dropped = count("/onav/mocap/frames", "drops");
     let frames_written = count("/onav/mocap/frames", "written");
+    assert_eq!(frames_written, trial.frames.len() as u64, "COUNTS written");
     let first_seq = trial.frames.first().map_or(0, |f| f.seq);
-    let last_seq = trial.frames.last().map_or(0, |f| f.seq);
+    let last_seq = trial.frames.last().map(|f| f.seq);
+    assert_eq!(
+        last_seq.map(|s| s + 1),
+        Some(published),
+        "the log ends with the last frame ingest published"
+    );
     assert_eq!(
         frames_written + frames_dropped,
-        last_seq - first_seq + 1,
-        "frames unaccounted for"
+        published - first_seq,
+        "frames ingest published that are neither in the log nor counted dropped"
     );
     let cmd_dropped = count("/onav/robot/cmd", "drops");
     let timing_dropped = count("/onav/control/timing", "drops");
@@ -161,11 +181,16 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
         "load {seconds} s: {sent} datagrams sent at {MOCAP_HZ} Hz x {BODIES} bodies, {datagrams} read by ingest \
          ({kernel_lost} lost in the kernel), {} frames in the log ({frames_dropped} dropped); \
          loop {ticks} ticks at 1 kHz, {overruns} overruns; log drops: cmd {cmd_dropped}, state {state_dropped}, \
-         timing {timing_dropped}; queue: {queue_warnings:?}; input gaps at the loop {}",
+         timing {timing_dropped}; queue: {queue_warnings:?}; input gaps at the loop {}; \
+         {first_seq} frames published before the logger first looked",
         trial.frames.len(),
         last_timing.input_gaps
     );
     if strict {
+        assert_eq!(
+            first_seq, 0,
+            "frames published before the logger first looked"
+        );
         assert_eq!(overruns, 0, "loop overruns");
         for c in [
             Channel::MocapFrames,

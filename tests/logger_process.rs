@@ -4,90 +4,51 @@
 #![allow(clippy::unwrap_used)]
 
 #[path = "../logger/tests/common/mod.rs"]
-mod common;
+mod logger_common;
 
-use common::*;
+mod common;
+mod support;
+
+use common::{bin, stack_lock, Prefix};
+use logger_common::*;
 use onav_bus::ipc::Bus;
 use onav_bus::{monotonic_ns, Origin, TrialEvent, TrialEventKind};
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use std::process::Command;
 use std::time::{Duration, Instant};
+use support::Proc;
 
 /// Bounded wait for everything the tests wait on.
 const WAIT: Duration = Duration::from_secs(30);
 
-struct Logger {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    seen: Vec<String>,
+/// Starts `onav-logger` (trial name `live`, flush every 20 ms) into `out` under `prefix`, READY
+/// awaited.
+fn start_logger(prefix: &Prefix, out: &std::path::Path) -> Proc {
+    Proc::spawn(
+        "logger",
+        &bin("onav-logger"),
+        &[
+            "--out",
+            out.to_str().unwrap(),
+            "--name",
+            "live",
+            "--flush-ms",
+            "20",
+        ],
+        prefix.as_str(),
+    )
 }
 
-impl Logger {
-    fn start(prefix: &str, out: &std::path::Path) -> Logger {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_onav-logger"))
-            .env("ONAV_IOX_PREFIX", prefix)
-            .args([
-                "--out",
-                out.to_str().unwrap(),
-                "--name",
-                "live",
-                "--flush-ms",
-                "20",
-            ])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn onav-logger");
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        Logger {
-            child,
-            lines,
-            seen: Vec::new(),
-        }
-    }
-
-    /// Waits (bounded) for a line starting with `prefix`; returns it.
-    fn expect_line(&mut self, prefix: &str) -> String {
-        let deadline = Instant::now() + WAIT;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) => {
-                    self.seen.push(line.clone());
-                    if line.starts_with(prefix) {
-                        return line;
-                    }
-                }
-                Err(e) => panic!(
-                    "no {prefix:?} line from onav-logger ({e}); saw {:?}",
-                    self.seen
-                ),
-            }
-        }
-    }
-
-    fn interrupt(&self) {
-        // SAFETY: kill(2) on our own child's pid, with a valid signal number.
-        let rc = unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGINT) };
-        assert_eq!(rc, 0);
-    }
-}
-
-impl Drop for Logger {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// The next stdout line of `logger` starting with `start` (bounded).
+fn expect_line(logger: &mut Proc, start: &str) -> String {
+    logger
+        .wait_line(|l| l.starts_with(start), WAIT)
+        .unwrap_or_else(|| {
+            panic!(
+                "no {start:?} line from onav-logger; saw {:?}",
+                logger.stdout().all()
+            )
+        })
 }
 
 /// Publishes `ticks` ticks of every loop and mocap payload at about 1 kHz (the loop's top
@@ -117,12 +78,12 @@ fn event(kind: TrialEventKind, reason: &str) -> TrialEvent {
 
 #[test]
 fn the_logger_records_two_trials_and_finishes_on_sigint() {
-    let prefix = format!("onav_logtest_{}_", std::process::id());
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("logtest");
     let dir = tempfile::tempdir().unwrap();
-    let mut logger = Logger::start(&prefix, dir.path());
-    logger.expect_line("READY");
+    let mut logger = start_logger(&prefix, dir.path());
 
-    let bus = Bus::open_with_prefix("logger-test", &prefix).unwrap();
+    let bus = Bus::open_with_prefix("logger-test", prefix.as_str()).unwrap();
     let mut events = bus.events_publisher().unwrap();
     // Trial 1: start, 300 ticks, stop.
     events
@@ -132,8 +93,8 @@ fn the_logger_records_two_trials_and_finishes_on_sigint() {
     events
         .publish(&mut event(TrialEventKind::Stop, "done"))
         .unwrap();
-    let first: PathBuf = logger.expect_line("FINISHED ")["FINISHED ".len()..].into();
-    let counts = logger.expect_line("COUNTS /onav/mocap/frames");
+    let first: PathBuf = expect_line(&mut logger, "FINISHED ")["FINISHED ".len()..].into();
+    let counts = expect_line(&mut logger, "COUNTS /onav/mocap/frames");
     assert_eq!(
         counts,
         "COUNTS /onav/mocap/frames written=300 drops=0 restarts=0 lost=0"
@@ -145,14 +106,9 @@ fn the_logger_records_two_trials_and_finishes_on_sigint() {
         .unwrap();
     publish_ticks(&bus, 300, 50);
     // The publishers' samples are in the logger's buffers once publish returned; SIGINT now.
-    logger.interrupt();
-    let second: PathBuf = logger.expect_line("FINISHED ")["FINISHED ".len()..].into();
-    let (tx, rx) = mpsc::channel();
-    let mut child = std::mem::replace(&mut logger.child, Command::new("true").spawn().unwrap());
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait());
-    });
-    let status = rx.recv_timeout(WAIT).expect("logger did not exit").unwrap();
+    logger.signal(libc::SIGINT);
+    let second: PathBuf = expect_line(&mut logger, "FINISHED ")["FINISHED ".len()..].into();
+    let status = logger.wait_exit(WAIT);
     assert!(status.success(), "{status}");
 
     assert_ne!(first, second);
@@ -197,10 +153,10 @@ fn the_logger_records_two_trials_and_finishes_on_sigint() {
 
 #[test]
 fn after_kill_9_the_flushed_chunks_stream_out_and_recover_into_a_finished_copy() {
-    let prefix = format!("onav_logkill_{}_", std::process::id());
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("logkill");
     let dir = tempfile::tempdir().unwrap();
-    let mut logger = Logger::start(&prefix, dir.path());
-    logger.expect_line("READY");
+    let mut logger = start_logger(&prefix, dir.path());
     let file = std::fs::read_dir(dir.path())
         .unwrap()
         .next()
@@ -208,7 +164,7 @@ fn after_kill_9_the_flushed_chunks_stream_out_and_recover_into_a_finished_copy()
         .unwrap()
         .path();
 
-    let bus = Bus::open_with_prefix("logger-kill-test", &prefix).unwrap();
+    let bus = Bus::open_with_prefix("logger-kill-test", prefix.as_str()).unwrap();
     let mut events = bus.events_publisher().unwrap();
     events
         .publish(&mut event(TrialEventKind::Start, "to be killed"))
@@ -229,14 +185,9 @@ fn after_kill_9_the_flushed_chunks_stream_out_and_recover_into_a_finished_copy()
         assert!(Instant::now() < deadline, "only {states} states flushed");
         std::thread::sleep(Duration::from_millis(10));
     }
-    // SAFETY: kill(2) on our own child's pid, with a valid signal number.
-    assert_eq!(
-        unsafe { libc::kill(logger.child.id() as libc::pid_t, libc::SIGKILL) },
-        0
-    );
-    let _ = logger.child.wait();
+    logger.kill9();
     // Opening a node cleans the dead logger's resources out of the shared memory.
-    drop(Bus::open_with_prefix("logger-kill-cleanup", &prefix).unwrap());
+    drop(Bus::open_with_prefix("logger-kill-cleanup", prefix.as_str()).unwrap());
 
     // No footer: Python's streaming reader gets the closed chunks, and says where it ended.
     let py = python_report(&file, &["--stream"]);
@@ -245,7 +196,7 @@ fn after_kill_9_the_flushed_chunks_stream_out_and_recover_into_a_finished_copy()
     assert_eq!(py["channels"]["/onav/control/state"]["seq_gaps"], 0);
 
     // The logger rewrites a finished copy that the seeking reader accepts.
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-logger"))
+    let out = Command::new(bin("onav-logger"))
         .args(["--out", dir.path().to_str().unwrap(), "--recover"])
         .arg(&file)
         .output()

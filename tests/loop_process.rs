@@ -2,55 +2,32 @@
 //! frames stop, resumption when they come back, and a clean stop on SIGTERM.
 #![allow(clippy::unwrap_used)]
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+mod common;
+mod support;
+
+use std::process::Command;
 use std::time::{Duration, Instant};
 
+use common::{bin, stack_lock, Prefix};
 use onav_bus::ipc::{Bus, PREFIX_ENV};
 use onav_bus::{
     monotonic_ns, Body, DriveCommand, DriveMode, MocapFrame, TickTiming, TrialEvent, TrialEventKind,
 };
+use support::{trip_of, write_file, Proc};
 
 const PERIOD_NS: u64 = 10_000_000; // 100 Hz
 const STALE_AFTER_NS: u64 = 50_000_000;
 const WAIT: Duration = Duration::from_secs(10);
 
-fn unique_prefix(tag: &str) -> String {
-    format!("onavl_{tag}_{}_", std::process::id())
-}
-
-/// Kills the loop if the test fails before stopping it.
-struct Loop(Child);
-
-impl Drop for Loop {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn start_loop(prefix: &str, config: &str) -> Loop {
-    let path = std::env::temp_dir().join(format!("{prefix}loop.toml"));
-    std::fs::write(&path, config).unwrap();
-    // Wrapped at once, so the child is killed and reaped whatever happens.
-    let mut child = Loop(
-        Command::new(env!("CARGO_BIN_EXE_onav-loop"))
-            .arg("--config")
-            .arg(&path)
-            .env(PREFIX_ENV, prefix)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap(),
-    );
-    let mut lines = BufReader::new(child.0.stdout.take().unwrap()).lines();
-    for line in lines.by_ref() {
-        if line.unwrap().trim() == "READY" {
-            std::thread::spawn(move || for _ in lines {});
-            return child;
-        }
-    }
-    panic!("onav-loop exited before READY");
+/// Starts `onav-loop` on `config` (written into `dir`) under `prefix`, READY awaited.
+fn start_loop(prefix: &Prefix, dir: &tempfile::TempDir, config: &str) -> Proc {
+    let path = write_file(dir.path(), "loop.toml", config);
+    Proc::spawn(
+        "loop",
+        &bin("onav-loop"),
+        &["--config", &path],
+        prefix.as_str(),
+    )
 }
 
 fn frame(n: u64, robot_tracked: bool) -> MocapFrame {
@@ -169,8 +146,10 @@ fn mode(c: &DriveCommand) -> DriveMode {
 
 #[test]
 fn loop_drives_from_frames_fails_safe_when_they_stop_and_resumes() {
-    let prefix = unique_prefix("fs");
-    let bus = Bus::open_with_prefix("test", &prefix).unwrap();
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("fs");
+    let dir = tempfile::tempdir().unwrap();
+    let bus = Bus::open_with_prefix("test", prefix.as_str()).unwrap();
     let mut probe = Probe {
         cmd: bus.cmd_subscriber().unwrap(),
         timing: bus.timing_subscriber().unwrap(),
@@ -181,6 +160,7 @@ fn loop_drives_from_frames_fails_safe_when_they_stop_and_resumes() {
     };
     let mut onav_loop = start_loop(
         &prefix,
+        &dir,
         "rate_hz = 100.0\nrobot = \"jackal\"\ngoal = [20.0, 0.0]\nstale_after_s = 0.05\n",
     );
     probe.connect();
@@ -196,27 +176,16 @@ fn loop_drives_from_frames_fails_safe_when_they_stop_and_resumes() {
     // Frames stop: failsafe and zero within stale_after + one period of the last frame's arrival.
     let failsafe = probe.watch_until(|c| mode(c) == DriveMode::Failsafe);
     assert_eq!((failsafe.v, failsafe.omega), (0.0, 0.0));
-    let trip = probe.timing_of(failsafe.tick);
-    // The first tick that took the last frame off the bus.
-    let mut fresh = probe.timing_of(failsafe.tick - 1);
-    for tick in (0..failsafe.tick - 1).rev() {
-        let earlier = probe.timing_of(tick);
-        if earlier.input_published_ns != trip.input_published_ns {
-            break;
-        }
-        fresh = earlier;
-    }
-    // Ticks are on the grid: the watchdog trips at the first tick more than stale_after after
-    // the fresh one, i.e. within stale_after + one period (+ one period for wake-up jitter).
-    let after = trip.deadline_ns - fresh.deadline_ns;
+    probe.timing_of(failsafe.tick);
+    probe.timing_of(failsafe.tick - 1);
+    // On the loop's own stamps (the watchdog's clock): more than stale_after after the tick
+    // that took the last frame, and within stale_after + one period (+ a period per missed
+    // deadline, + the failsafe tick's own wake-up lateness).
+    let trip = trip_of(&probe.timings, failsafe.tick);
     assert!(
-        after <= STALE_AFTER_NS + 2 * PERIOD_NS,
-        "tripped {} ms after the last fresh frame",
-        after as f64 / 1e6
-    );
-    assert!(
-        after > STALE_AFTER_NS - PERIOD_NS,
-        "tripped early: {after} ns"
+        trip.after_ns > STALE_AFTER_NS && trip.after_ns <= trip.bound_ns(STALE_AFTER_NS, PERIOD_NS),
+        "tripped {} ms after the last fresh frame ({trip:?})",
+        trip.after_ns as f64 / 1e6
     );
     let entered = probe.events_until(TrialEventKind::FailsafeEntered);
     assert_eq!(entered.reason(), "stale input");
@@ -233,20 +202,19 @@ fn loop_drives_from_frames_fails_safe_when_they_stop_and_resumes() {
     );
 
     // SIGTERM: zero and Stop first, exit 0.
-    // SAFETY: kill with a valid pid of our own child and a standard signal.
-    unsafe {
-        libc::kill(onav_loop.0.id() as libc::pid_t, libc::SIGTERM);
-    }
+    onav_loop.signal(libc::SIGTERM);
     let stop = probe.events_until(TrialEventKind::Stop);
     assert_eq!(stop.reason(), "signal");
-    let status = onav_loop.0.wait().unwrap();
+    let status = onav_loop.wait_exit(WAIT);
     assert!(status.success(), "{status}");
 }
 
 #[test]
 fn frame_triggered_loop_ticks_on_frames_and_still_fails_safe() {
-    let prefix = unique_prefix("ft");
-    let bus = Bus::open_with_prefix("test", &prefix).unwrap();
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("ft");
+    let dir = tempfile::tempdir().unwrap();
+    let bus = Bus::open_with_prefix("test", prefix.as_str()).unwrap();
     let mut probe = Probe {
         cmd: bus.cmd_subscriber().unwrap(),
         timing: bus.timing_subscriber().unwrap(),
@@ -257,6 +225,7 @@ fn frame_triggered_loop_ticks_on_frames_and_still_fails_safe() {
     };
     let mut onav_loop = start_loop(
         &prefix,
+        &dir,
         "rate_hz = 100.0\nmode = \"frame-triggered\"\nrobot = \"jackal\"\ngoal = [20.0, 0.0]\n",
     );
     probe.connect();
@@ -268,26 +237,24 @@ fn frame_triggered_loop_ticks_on_frames_and_still_fails_safe() {
     let failsafe = probe.watch_until(|c| mode(c) == DriveMode::Failsafe);
     assert_eq!((failsafe.v, failsafe.omega), (0.0, 0.0));
     probe.feed_until(true, |c| mode(c) == DriveMode::Run);
-    // SAFETY: kill with a valid pid of our own child and a standard signal.
-    unsafe {
-        libc::kill(onav_loop.0.id() as libc::pid_t, libc::SIGINT);
-    }
+    onav_loop.signal(libc::SIGINT);
     probe.events_until(TrialEventKind::Stop);
-    assert!(onav_loop.0.wait().unwrap().success());
+    assert!(onav_loop.wait_exit(WAIT).success());
 }
 
 #[test]
 fn a_bad_config_is_refused_naming_the_field() {
-    let path = std::env::temp_dir().join(format!("{}bad.toml", unique_prefix("bad")));
-    std::fs::write(
-        &path,
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = Prefix::unique("bad");
+    let path = write_file(
+        dir.path(),
+        "bad.toml",
         "rate_hz = 5000.0\nrobot = \"jackal\"\ngoal = [1.0, 0.0]\n",
-    )
-    .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-loop"))
+    );
+    let out = Command::new(bin("onav-loop"))
         .arg("--config")
         .arg(&path)
-        .env(PREFIX_ENV, unique_prefix("bad"))
+        .env(PREFIX_ENV, prefix.as_str())
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -298,8 +265,10 @@ fn a_bad_config_is_refused_naming_the_field() {
 
 #[test]
 fn at_the_goal_the_loop_commands_zero_arrived_and_stops_after_the_configured_time() {
-    let prefix = unique_prefix("goal");
-    let bus = Bus::open_with_prefix("test", &prefix).unwrap();
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("goal");
+    let dir = tempfile::tempdir().unwrap();
+    let bus = Bus::open_with_prefix("test", prefix.as_str()).unwrap();
     let mut probe = Probe {
         cmd: bus.cmd_subscriber().unwrap(),
         timing: bus.timing_subscriber().unwrap(),
@@ -311,6 +280,7 @@ fn at_the_goal_the_loop_commands_zero_arrived_and_stops_after_the_configured_tim
     // The robot stands within the goal radius (0.2 m) of its goal.
     let mut onav_loop = start_loop(
         &prefix,
+        &dir,
         "rate_hz = 100.0\nrobot = \"jackal\"\ngoal = [0.1, 0.0]\nstop_after_arrival_s = 0.2\n",
     );
     probe.connect();
@@ -338,5 +308,5 @@ fn at_the_goal_the_loop_commands_zero_arrived_and_stops_after_the_configured_tim
         }
     };
     assert_eq!(stop.reason(), "goal reached");
-    assert!(onav_loop.0.wait().unwrap().success());
+    assert!(onav_loop.wait_exit(WAIT).success());
 }

@@ -17,11 +17,16 @@ use replay_support::*;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-/// One recorded trial for every test of this file (recording takes about 12 s).
+/// One recorded trial for every test of this file (recording takes about 12 s), in cargo's
+/// target tmp dir (made afresh by each run, so nothing piles up in /tmp). Recorded under the
+/// stack lock: call it before taking the lock yourself.
 fn trial() -> &'static PathBuf {
     static TRIAL: OnceLock<PathBuf> = OnceLock::new();
     TRIAL.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap().keep();
+        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay_live_trial");
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let _stack = stack_lock();
         record_live_trial(&dir, "livetrial")
     })
 }
@@ -30,11 +35,7 @@ fn trial() -> &'static PathBuf {
 fn resim_of_a_recorded_live_trial_is_identical_bit_for_bit() {
     let out = replay(&["resim", trial().to_str().unwrap()], &[]);
     let text = stdout(&out);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{text}{}", out.stderr);
     let line = text
         .lines()
         .find(|l| l.starts_with("identical: "))
@@ -105,25 +106,17 @@ fn a_truncated_trial_resimulates_its_closed_chunks_and_says_so() {
     std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
     let out = replay(&["resim", cut.to_str().unwrap()], &[]);
     let text = stdout(&out);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{text}{}", out.stderr);
     assert!(text.contains("unfinished or damaged file"), "{text}");
     assert!(text.contains("identical: "), "{text}");
 
+    let prefix = Prefix::unique("cutplay");
     let out = replay(
         &["play", cut.to_str().unwrap(), "--speed", "0"],
-        &[("ONAV_IOX_PREFIX", &unique_prefix("cutplay"))],
+        &[("ONAV_IOX_PREFIX", prefix.as_str())],
     );
     let text = stdout(&out);
-    clean_prefix(&unique_prefix("cutplay"));
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{text}{}", out.stderr);
     assert!(
         text.contains("played ") && text.contains("unfinished or damaged file"),
         "{text}"
@@ -132,12 +125,15 @@ fn a_truncated_trial_resimulates_its_closed_chunks_and_says_so() {
 
 #[test]
 fn bench_at_1_khz_writes_the_full_report() {
+    let trial = trial();
+    // The bench starts the loop and the logger: a whole stack's worth of processes.
+    let _stack = stack_lock();
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("bench");
     let out = replay(
         &[
             "bench",
-            trial().to_str().unwrap(),
+            trial.to_str().unwrap(),
             "--out",
             out_dir.to_str().unwrap(),
             "--rate-hz",
@@ -149,11 +145,7 @@ fn bench_at_1_khz_writes_the_full_report() {
         &[],
     );
     let text = stdout(&out);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{text}{}", out.stderr);
     assert!(text.contains("| wake-up lateness |"), "{text}");
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out_dir.join("report.json")).unwrap()).unwrap();

@@ -11,52 +11,38 @@ use onav_bus::ipc::Bus;
 use onav_bus::TrialEventKind;
 use onav_bus::{Body, DriveCommand, MocapFrame, NavState, Origin, TickTiming, TrialEvent};
 use onav_logger::schema::Channel;
+use onav_proc::{Output, Process, Spec};
 use onav_replay::read::{PayloadStream, Select};
 use replay_support::*;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const WAIT: Duration = Duration::from_secs(30);
 
 #[test]
 fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
-    let prefix = unique_prefix("kill9");
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("kill9");
     let dir = tempfile::tempdir().unwrap();
-    let mut logger = Command::new(env!("CARGO_BIN_EXE_onav-logger"))
-        .env("ONAV_IOX_PREFIX", &prefix)
-        .args([
-            "--out",
-            dir.path().to_str().unwrap(),
-            "--name",
-            "killed",
-            "--flush-ms",
-            "20",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let logger_out = logger.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(logger_out).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    loop {
-        let line = rx.recv_timeout(WAIT).expect("no READY from onav-logger");
-        if line.trim() == "READY" {
-            break;
-        }
-    }
+    let mut logger = Process::spawn(
+        &Spec::new("logger", bin("onav-logger"))
+            .env("ONAV_IOX_PREFIX", prefix.as_str())
+            .args([
+                "--out",
+                dir.path().to_str().unwrap(),
+                "--name",
+                "killed",
+                "--flush-ms",
+                "20",
+            ])
+            .stdout(Output::keep()),
+    )
+    .unwrap();
+    logger.wait_ready(WAIT).unwrap();
     let file = mcaps_in(dir.path())
         .pop()
         .expect("the trial file exists at READY");
 
-    let bus = Bus::open_with_prefix("replay-kill-test", &prefix).unwrap();
+    let bus = Bus::open_with_prefix("replay-kill-test", prefix.as_str()).unwrap();
     let mut events = bus.events_publisher().unwrap();
     let mut mocap = bus.mocap_publisher().unwrap();
     let mut cmds = bus.cmd_publisher().unwrap();
@@ -118,14 +104,8 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-    // SAFETY: kill(2) on our own child's pid, with a valid signal number.
-    assert_eq!(
-        unsafe { libc::kill(logger.id() as libc::pid_t, libc::SIGKILL) },
-        0
-    );
-    let _ = logger.wait();
-    drop(Bus::open_with_prefix("replay-kill-cleanup", &prefix).unwrap());
-    clean_prefix(&prefix);
+    logger.kill().unwrap();
+    drop(Bus::open_with_prefix("replay-kill-cleanup", prefix.as_str()).unwrap());
 
     let fixed = dir.path().join("fixed.mcap");
     let out = replay(
@@ -138,11 +118,7 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
         &[],
     );
     let text = stdout(&out);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{text}{}", out.stderr);
     assert!(text.contains("unfinished or damaged file"), "{text}");
     for topic in [
         "/onav/mocap/frames",
@@ -175,20 +151,20 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
 /// Plays a source at full speed into a subscriber of this test (drained while it plays);
 /// returns the frames received.
 fn play_into_subscriber(source: &std::path::Path, extra: &[&str]) -> Vec<MocapFrame> {
-    let prefix = unique_prefix(&format!(
+    let prefix = Prefix::unique(&format!(
         "play{}",
         source.file_stem().unwrap().to_string_lossy()
     ));
-    let bus = Bus::open_with_prefix("replay-play-test", &prefix).unwrap();
+    let bus = Bus::open_with_prefix("replay-play-test", prefix.as_str()).unwrap();
     let mut sub = bus.mocap_subscriber().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_onav-replay"))
-        .args(["play", source.to_str().unwrap(), "--speed", "0"])
-        .args(extra)
-        .env("ONAV_IOX_PREFIX", &prefix)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
+    let mut child = Process::spawn(
+        &Spec::new("play", bin("onav-replay"))
+            .args(["play", source.to_str().unwrap(), "--speed", "0"])
+            .args(extra)
+            .env("ONAV_IOX_PREFIX", prefix.as_str())
+            .stdout(Output::keep()),
+    )
+    .unwrap();
     let mut frames = Vec::new();
     let deadline = Instant::now() + WAIT;
     let status = loop {
@@ -206,9 +182,8 @@ fn play_into_subscriber(source: &std::path::Path, extra: &[&str]) -> Vec<MocapFr
     while let Some(f) = sub.try_recv().unwrap() {
         frames.push(f);
     }
-    let mut text = String::new();
-    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut text).unwrap();
-    clean_prefix(&prefix);
+    child.wait_exit(WAIT).unwrap();
+    let text = child.stdout().text();
     assert!(status.success(), "{text}");
     assert!(text.contains("humans only"), "{text}");
     assert_eq!(sub.gaps(), 0, "frames lost on the way");
@@ -217,6 +192,8 @@ fn play_into_subscriber(source: &std::path::Path, extra: &[&str]) -> Vec<MocapFr
 
 #[test]
 fn play_turns_a_scenario_and_an_eth_file_into_human_only_frames() {
+    // The test drains what the player publishes as fast as it can: nothing else heavy at once.
+    let _stack = stack_lock();
     let frames = play_into_subscriber(&root().join("configs/scenarios/head-on.toml"), &[]);
     assert!(frames.len() > 100, "{} frames", frames.len());
     assert!(frames.iter().all(|f| f.body_by_name("jackal").is_none()));

@@ -9,14 +9,14 @@
 mod common;
 mod support;
 
+use onav_proc::Spec;
 use std::os::unix::fs::PermissionsExt;
 use std::path::Path;
-use std::process::Command;
 
 use support::*;
 
 /// `program args` as `nobody` in its own mount namespace (see the module docs).
-fn as_nobody(program: &Path, args: &[&str]) -> Command {
+fn as_nobody(name: &str, program: &Path, args: &[&str]) -> Spec {
     let mut line = String::from(
         "mount -t tmpfs -o mode=1777,size=16m onav-iox2 /tmp/iceoryx2 && \
          exec setpriv --reuid=65534 --regid=65534 --clear-groups --",
@@ -25,9 +25,7 @@ fn as_nobody(program: &Path, args: &[&str]) -> Command {
         line.push_str(&format!(" '{}'", a.replace('\'', "'\\''")));
     }
     std::fs::create_dir_all("/tmp/iceoryx2").expect("/tmp/iceoryx2");
-    let mut cmd = Command::new("unshare");
-    cmd.args(["-m", "sh", "-c", &line]);
-    cmd
+    Spec::new(name, "unshare").args(["-m", "sh", "-c", &line])
 }
 
 /// A folder `nobody` can read (and write).
@@ -39,41 +37,55 @@ fn open_dir() -> tempfile::TempDir {
 
 #[test]
 fn the_loop_runs_unprivileged_and_reports_the_real_time_settings_it_was_refused() {
-    let prefix = Prefix::new("nobodyloop");
+    let prefix = Prefix::unique("nobodyloop");
+    // A CPU this test may run on (its affinity mask; CPU 0 may not be one of them).
+    let cpu = *onav_rt::sched::allowed_cpus()
+        .expect("sched_getaffinity")
+        .last()
+        .expect("a CPU");
     let dir = open_dir();
     let cfg = write_file(
         dir.path(),
         "loop.toml",
         &loop_toml(
             100.0,
-            "[rt]\nfifo_priority = 50\nmlockall = true\ncpu = 0\n",
+            &format!("[rt]\nfifo_priority = 50\nmlockall = true\ncpu = {cpu}\n"),
         ),
     );
-    let mut p = Proc::spawn_with(
-        "loop",
-        &mut as_nobody(&bin("onav-loop"), &["--config", &cfg, "--duration", "0.5"]),
+    let mut p = Proc::start(
+        as_nobody(
+            "loop",
+            &bin("onav-loop"),
+            &["--config", &cfg, "--duration", "0.5"],
+        ),
         prefix.as_str(),
     );
     p.wait_ready();
     let status = p.wait_exit(WAIT);
-    let stdout = p.stdout.text();
-    assert!(status.success(), "{status}\n{stdout}\n{}", p.stderr.text());
+    let stdout = p.stdout().text();
+    assert!(
+        status.success(),
+        "{status}\n{stdout}\n{}",
+        p.stderr().text()
+    );
     let report = stdout
         .lines()
         .find(|l| l.starts_with("rt: "))
         .expect("the rt report line");
+    // EPERM, by its number (the OS's text for it is not ours to match).
     assert!(
-        report.contains("SCHED_FIFO 50 refused (Operation not permitted"),
+        report.starts_with("rt: SCHED_FIFO 50 refused (")
+            && report.contains(&format!("(os error {}))", libc::EPERM)),
         "the refused FIFO request is reported: {report}"
     );
     // Pinning needs no privilege: it took effect.
-    assert!(report.contains("cpu 0 ok"), "{report}");
+    assert!(report.contains(&format!("cpu {cpu} ok")), "{report}");
     assert!(stdout.contains("stopped: duration elapsed"), "{stdout}");
 }
 
 #[test]
 fn ingest_and_the_logger_run_unprivileged() {
-    let prefix = Prefix::new("nobodyio");
+    let prefix = Prefix::unique("nobodyio");
     let dir = open_dir();
     let port = common::free_udp_port();
     let cfg = write_file(
@@ -82,24 +94,31 @@ fn ingest_and_the_logger_run_unprivileged() {
         &ingest_toml(port, &["jackal"], ""),
     );
     std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).expect("chmod");
-    let mut ingest = Proc::spawn_with(
-        "ingest",
-        &mut as_nobody(&bin("onav-ingest"), &["--config", &cfg]),
+    let mut ingest = Proc::start(
+        as_nobody("ingest", &bin("onav-ingest"), &["--config", &cfg]),
         prefix.as_str(),
     );
     ingest.wait_ready();
     let out = dir.path().join("trials");
-    let mut logger = Proc::spawn_with(
-        "logger",
-        &mut as_nobody(
+    let mut logger = Proc::start(
+        as_nobody(
+            "logger",
             &bin("onav-logger"),
             &["--out", &out.to_string_lossy(), "--name", "nobody"],
         ),
         prefix.as_str(),
     );
     logger.wait_ready();
-    assert!(ingest.interrupt(WAIT).success(), "{}", ingest.stderr.text());
-    assert!(logger.interrupt(WAIT).success(), "{}", logger.stderr.text());
+    assert!(
+        ingest.interrupt(WAIT).success(),
+        "{}",
+        ingest.stderr().text()
+    );
+    assert!(
+        logger.interrupt(WAIT).success(),
+        "{}",
+        logger.stderr().text()
+    );
     let files = common::mcaps_in(&out);
     assert_eq!(files.len(), 1, "{files:?}");
     let meta = std::fs::metadata(&files[0]).expect("file");

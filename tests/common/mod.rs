@@ -1,38 +1,79 @@
-//! Shared helpers of the workspace integration tests: unique iceoryx2 prefixes, free ports, the Python
-//! MCAP reader, bounded waits on child processes.
+//! Shared helpers of the workspace integration tests: the stack lock, iceoryx2 prefixes that
+//! clean up after themselves, free ports, the Python MCAP reader, the loopback-only network
+//! namespace, and the stack's binaries as cargo built them.
 #![allow(dead_code)]
 
+use std::fs::File;
+use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
+
+use onav_proc::{Output, Process, Spec};
+
+/// A test's own iceoryx2 prefix (`onavt...`, never the default `onav_`): every file iceoryx2
+/// keeps under it is removed when it is dropped, a panic included. Declare it before the buses
+/// and processes that use it, so it is dropped after them.
+#[allow(unused_imports)]
+pub use onav_bus::prefix::OwnedPrefix as Prefix;
 
 /// The workspace root.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// A unique iceoryx2 prefix for one test (pid + name), so parallel tests and runs never meet.
-pub fn unique_prefix(test: &str) -> String {
-    let short: String = test
-        .chars()
-        .filter(|c| c.is_ascii_alphanumeric())
-        .take(12)
-        .collect();
-    format!("onavt{}{}_", std::process::id(), short)
+/// A binary of the stack, as cargo built it for this test run from the current source (cargo
+/// rebuilds every binary of this package before it runs its tests, so none can be stale).
+pub fn bin(name: &str) -> PathBuf {
+    PathBuf::from(match name {
+        "onav" => env!("CARGO_BIN_EXE_onav"),
+        "onav-loop" => env!("CARGO_BIN_EXE_onav-loop"),
+        "onav-ingest" => env!("CARGO_BIN_EXE_onav-ingest"),
+        "onav-logger" => env!("CARGO_BIN_EXE_onav-logger"),
+        "onav-drive" => env!("CARGO_BIN_EXE_onav-drive"),
+        "onav-sim" => env!("CARGO_BIN_EXE_onav-sim"),
+        "onav-replay" => env!("CARGO_BIN_EXE_onav-replay"),
+        other => panic!("{other} is not a binary of the onav package"),
+    })
 }
 
-/// Removes what iceoryx2 left in /dev/shm and /tmp/iceoryx2 under `prefix`.
-pub fn clean_prefix(prefix: &str) {
-    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
-        if let Ok(entries) = std::fs::read_dir(dir) {
-            for e in entries.flatten() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with(prefix) || name.starts_with(&format!("iox2_{prefix}")) {
-                    let _ = std::fs::remove_file(e.path())
-                        .or_else(|_| std::fs::remove_dir_all(e.path()));
-                }
-            }
+/// The longest a test waits for the stack lock (another test's whole stack may hold it).
+const STACK_LOCK_WAIT: Duration = Duration::from_secs(30 * 60);
+
+/// Held by a test that starts a whole stack, or a real-time process whose deadlines it checks,
+/// while it runs: an exclusive `flock` on a file in cargo's target tmp dir, so such tests never
+/// run at once, in one test binary or in several (two test runs of one target dir included).
+/// Released when dropped (the file is closed).
+pub struct StackLock(File);
+
+/// Takes the stack lock (bounded wait); see [`StackLock`].
+pub fn stack_lock() -> StackLock {
+    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("onav-stack.lock");
+    let file = File::options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let end = Instant::now() + STACK_LOCK_WAIT;
+    loop {
+        // SAFETY: flock(2) on a descriptor `file` owns and keeps open; no memory is involved.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+            return StackLock(file);
         }
+        let e = std::io::Error::last_os_error();
+        if !matches!(
+            e.raw_os_error(),
+            Some(libc::EWOULDBLOCK) | Some(libc::EINTR)
+        ) {
+            panic!("flock {}: {e}", path.display());
+        }
+        assert!(
+            Instant::now() < end,
+            "the stack lock {} was not free within {STACK_LOCK_WAIT:?}",
+            path.display()
+        );
+        // No event tells when another process lets go of a flock: look again shortly.
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
@@ -42,17 +83,19 @@ pub fn free_udp_port() -> u16 {
     s.local_addr().expect("addr").port()
 }
 
-/// The Python with the independent MCAP readers (ONAV_PYTHON, else the workspace venv).
+/// The Python with the independent MCAP readers and `cyclonedds` (ONAV_PYTHON, else the
+/// workspace venv).
 pub fn python() -> PathBuf {
-    std::env::var_os("ONAV_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join(".venv/bin/python"))
+    match std::env::var_os("ONAV_PYTHON") {
+        Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ => root().join(".venv/bin/python"),
+    }
 }
 
 /// Decodes every channel of an MCAP with Python `mcap` + `mcap-ros2-support` (no code of ours) and
 /// returns the JSON report of tests/py/read_mcap.py.
 pub fn read_mcap_with_python(path: &Path, args: &[&str]) -> serde_json::Value {
-    let out = Command::new(python())
+    let out = std::process::Command::new(python())
         .arg(root().join("tests/py/read_mcap.py"))
         .arg(path)
         .args(args)
@@ -64,22 +107,6 @@ pub fn read_mcap_with_python(path: &Path, args: &[&str]) -> serde_json::Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).expect("reader JSON")
-}
-
-/// Waits for a child to exit, up to `limit`; kills it and fails the test past that.
-pub fn wait_bounded(child: &mut Child, limit: Duration) -> ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().expect("try_wait") {
-            return status;
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("process did not exit within {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// The MCAP files in a folder.
@@ -96,31 +123,82 @@ pub fn mcaps_in(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
+/// The shipped sim lab (configs/sim.toml) on a UDP port of the test's own, its scenario by
+/// absolute path, with `edits` (`(from, to)` text replacements) applied; written to
+/// `dir/name`, whose path it returns.
+pub fn sim_stack(dir: &Path, name: &str, port: u16, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(root().join("configs/sim.toml"))
+        .expect("configs/sim.toml")
+        .replace("51001", &port.to_string())
+        .replace(
+            "scenarios/head-on.toml",
+            &root()
+                .join("configs/scenarios/head-on.toml")
+                .to_string_lossy(),
+        );
+    for (from, to) in edits {
+        text = text.replace(from, to);
+    }
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write the stack config");
+    path
+}
+
 /// Set inside a test's own network namespace, so the re-executed test knows it is there.
 pub const NETNS_ENV: &str = "ONAV_TEST_NETNS";
 
-/// Runs the calling test inside its own network namespace with only loopback (up, multicast on): returns
-/// true when already inside (run the body), else re-executes this test binary for `name` alone under
-/// `unshare -n`, asserts it passed, and returns false. DDS discovery multicasts; no packet of these tests
-/// may leave loopback.
+/// The network interfaces of this process's network namespace (from `/proc/self/net/dev`,
+/// which follows the namespace; `/sys/class/net` shows the namespace sysfs was mounted in).
+pub fn interfaces() -> Vec<String> {
+    let dev = std::fs::read_to_string("/proc/self/net/dev").expect("/proc/self/net/dev");
+    let mut names: Vec<String> = dev
+        .lines()
+        .skip(2)
+        .filter_map(|l| l.split(':').next())
+        .map(|n| n.trim().to_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+/// The flags of `lo` as `ip` shows them (`LOOPBACK,MULTICAST,UP,...`).
+pub fn lo_flags() -> String {
+    let out = std::process::Command::new("ip")
+        .args(["-o", "link", "show", "lo"])
+        .output()
+        .expect("ip (iproute2)");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    text.split('<')
+        .nth(1)
+        .and_then(|r| r.split('>').next())
+        .unwrap_or("")
+        .to_owned()
+}
+
+/// Runs the calling test inside its own network namespace with only loopback (up, multicast
+/// on): returns true when already inside (run the body), else re-executes this test binary for
+/// `name` alone under `unshare -n`, asserts it passed, and returns false. DDS discovery
+/// multicasts; no packet of these tests may leave loopback.
 pub fn in_loopback_netns(name: &str) -> bool {
     if std::env::var(NETNS_ENV).as_deref() == Ok("1") {
-        let dev = std::fs::read_to_string("/proc/self/net/dev").expect("/proc/self/net/dev");
-        let names: Vec<&str> = dev
-            .lines()
-            .skip(2)
-            .filter_map(|l| l.split(':').next())
-            .map(str::trim)
-            .collect();
         assert_eq!(
-            names,
+            interfaces(),
             ["lo"],
             "DDS tests run only where loopback is the only interface"
+        );
+        let flags = lo_flags();
+        let flags: Vec<&str> = flags.split(',').collect();
+        assert!(flags.contains(&"UP"), "lo is up: {flags:?}");
+        assert!(
+            flags.contains(&"MULTICAST"),
+            "lo has multicast on: {flags:?}"
         );
         return true;
     }
     let exe = std::env::current_exe().expect("test binary");
-    let mut child = Command::new("unshare")
+    // The inner test runner's own summary is kept out of this one's output (stderr, with the
+    // test's reports and logs, passes through).
+    let spec = Spec::new(name, "unshare")
         .args([
             "-n",
             "--",
@@ -132,12 +210,16 @@ pub fn in_loopback_netns(name: &str) -> bool {
         .arg(&exe)
         .args([name, "--exact", "--nocapture", "--test-threads=1"])
         .env(NETNS_ENV, "1")
-        .spawn()
+        .stdout(Output::keep());
+    let mut inner = Process::spawn(&spec)
         .expect("unshare -n (util-linux) and ip (iproute2) are needed, as root");
-    let status = wait_bounded(&mut child, Duration::from_secs(240));
+    let status = inner
+        .wait_exit(Duration::from_secs(240))
+        .unwrap_or_else(|e| panic!("{e}"));
     assert!(
         status.success(),
-        "{name} inside its network namespace: {status}"
+        "{name} inside its network namespace: {status}\n{}",
+        inner.stdout().text()
     );
     false
 }

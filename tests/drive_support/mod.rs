@@ -1,133 +1,24 @@
-//! Test support for the DDS tests: a loopback-only network namespace per test, the Cyclone DDS
-//! peer (`cmd_vel_peer.py`), the `onav-drive` process, and a stand-in for the loop on the bus.
+//! Test support for the DDS tests: the Cyclone DDS peer (`cmd_vel_peer.py`), the `onav-drive`
+//! process, and a stand-in for the loop on the bus. Each test runs in its own loopback-only
+//! network namespace (tests/common's `in_loopback_netns`).
 #![allow(dead_code)]
 
-use std::io::{BufRead, BufReader, Write};
-use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::io::Write;
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
 use onav_bus::ipc::{Bus, Publisher};
 use onav_bus::{DriveCommand, DriveMode};
+use onav_proc::{Output, Process, Spec};
 
-/// Set inside the namespace, so the re-executed test knows it is there.
-pub const NETNS_ENV: &str = "ONAV_DRIVE_TEST_NETNS";
+pub use super::common::{in_loopback_netns, python, root as workspace, Prefix};
+
 /// The longest any one wait of these tests lasts.
 pub const WAIT: Duration = Duration::from_secs(20);
 
-/// The network interfaces of this process's network namespace (from `/proc/self/net/dev`,
-/// which follows the namespace; `/sys/class/net` shows the namespace sysfs was mounted in).
-pub fn interfaces() -> Vec<String> {
-    let dev = std::fs::read_to_string("/proc/self/net/dev").expect("/proc/self/net/dev");
-    let mut names: Vec<String> = dev
-        .lines()
-        .skip(2)
-        .filter_map(|l| l.split(':').next())
-        .map(|n| n.trim().to_owned())
-        .collect();
-    names.sort();
-    names
-}
-
-/// The flags of `lo` as `ip` shows them (`LOOPBACK,MULTICAST,UP,...`).
-pub fn lo_flags() -> String {
-    let out = Command::new("ip")
-        .args(["-o", "link", "show", "lo"])
-        .output()
-        .expect("ip (iproute2)");
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    text.split('<')
-        .nth(1)
-        .and_then(|r| r.split('>').next())
-        .unwrap_or("")
-        .to_owned()
-}
-
-/// Runs the calling test inside its own network namespace with only loopback (up, multicast
-/// on): returns true when already inside (run the body), else re-executes this test binary
-/// for `name` alone under `unshare -n`, asserts it passed and returns false.
-pub fn in_loopback_netns(name: &str) -> bool {
-    if std::env::var(NETNS_ENV).as_deref() == Ok("1") {
-        assert_eq!(
-            interfaces(),
-            ["lo"],
-            "DDS tests run only where loopback is the only interface"
-        );
-        let flags = lo_flags();
-        let flags: Vec<&str> = flags.split(',').collect();
-        assert!(flags.contains(&"UP"), "lo is up: {flags:?}");
-        assert!(
-            flags.contains(&"MULTICAST"),
-            "lo has multicast on: {flags:?}"
-        );
-        return true;
-    }
-    let exe = std::env::current_exe().expect("test binary");
-    let mut child = Command::new("unshare")
-        .args([
-            "-n",
-            "--",
-            "sh",
-            "-c",
-            "ip link set lo up && ip link set lo multicast on && exec \"$@\"",
-            "sh",
-        ])
-        .arg(&exe)
-        .args([name, "--exact", "--nocapture", "--test-threads=1"])
-        .env(NETNS_ENV, "1")
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("unshare -n (util-linux) and ip (iproute2) are needed, as root");
-    // The inner test runner's own summary stays out of this one's output (stderr, with the
-    // test's reports and logs, passes through).
-    let stdout = child.stdout.take().expect("stdout");
-    let summary = std::thread::spawn(move || {
-        let mut text = String::new();
-        let _ = std::io::Read::read_to_string(&mut BufReader::new(stdout), &mut text);
-        text
-    });
-    let status = wait_bounded(&mut child, Duration::from_secs(180));
-    let summary = summary.join().unwrap_or_default();
-    assert!(
-        status.is_some_and(|s| s.success()),
-        "{name} inside its network namespace: {status:?}\n{summary}"
-    );
-    false
-}
-
-/// Waits for a child up to `limit`, killing it past that.
-pub fn wait_bounded(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
-    let deadline = Instant::now() + limit;
-    loop {
-        if let Ok(Some(status)) = child.try_wait() {
-            return Some(status);
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-/// The workspace root.
-pub fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The Python with `cyclonedds`: `ONAV_PYTHON`, else the workspace's `.venv`.
-pub fn python() -> PathBuf {
-    match std::env::var_os("ONAV_PYTHON") {
-        Some(p) if !p.is_empty() => PathBuf::from(p),
-        _ => workspace().join(".venv/bin/python"),
-    }
-}
-
-/// A unique iceoryx2 prefix for one test.
-pub fn prefix(test: &str) -> String {
-    format!("onav_drv_{}_{test}_", std::process::id())
+/// A unique iceoryx2 prefix for one test (its files removed when dropped).
+pub fn prefix(test: &str) -> Prefix {
+    Prefix::unique(&format!("drv{test}"))
 }
 
 /// One sample the peer received.
@@ -204,34 +95,21 @@ fn parse_peer_line(line: &str) -> Option<PeerEvent> {
     }
 }
 
-/// Kills a child when dropped (a failing test leaves nothing running).
-pub struct Guard(pub Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            let _ = self.0.kill();
-        }
-        let _ = self.0.wait();
-    }
-}
-
 /// The Cyclone DDS peer.
 pub struct Peer {
-    child: Guard,
-    stdin: Option<ChildStdin>,
-    events: Receiver<PeerEvent>,
+    process: Process,
+    cursor: usize,
 }
 
 impl Peer {
     /// Starts the peer on `topic` (`rt/...`) for `message` (`Twist` or `TwistStamped`) in
     /// `domain`, and waits for its `ready`.
     pub fn start(topic: &str, message: &str, domain: u16) -> Peer {
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/cmd_vel_peer.py");
+        let script = workspace().join("tests/py/cmd_vel_peer.py");
         let python = python();
-        let ok = Command::new(&python)
+        let ok = std::process::Command::new(&python)
             .args(["-c", "import cyclonedds.domain"])
-            .stderr(Stdio::null())
+            .stderr(std::process::Stdio::null())
             .status()
             .is_ok_and(|s| s.success());
         assert!(
@@ -240,53 +118,34 @@ impl Peer {
             python.display(),
             python.display()
         );
-        let mut child = Command::new(&python)
+        let spec = Spec::new("peer", &python)
             .arg(script)
             .args(["--topic", topic, "--type", message, "--domain"])
             .arg(domain.to_string())
             .args(["--max-seconds", "150"])
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("the DDS peer starts");
-        let stdin = child.stdin.take();
-        let stdout = child.stdout.take().expect("peer stdout");
-        let (tx, events) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                match parse_peer_line(&line) {
-                    Some(event) => {
-                        if tx.send(event).is_err() {
-                            break;
-                        }
-                    }
-                    None => eprintln!("peer: {line}"),
-                }
-            }
-        });
-        let peer = Peer {
-            child: Guard(child),
-            stdin,
-            events,
+            .stdin_piped()
+            .stdout(Output::keep());
+        let mut peer = Peer {
+            process: Process::spawn(&spec).expect("the DDS peer starts"),
+            cursor: 0,
         };
-        match peer.events.recv_timeout(WAIT) {
-            Ok(PeerEvent::Ready) => peer,
+        match peer.next(WAIT) {
+            Some(PeerEvent::Ready) => peer,
             other => panic!("the peer did not get ready: {other:?}"),
         }
     }
 
-    /// The next event, waiting at most `timeout`.
-    pub fn next(&self, timeout: Duration) -> Option<PeerEvent> {
-        match self.events.recv_timeout(timeout) {
-            Ok(e) => Some(e),
-            Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => None,
-        }
+    /// The next event, waiting at most `timeout` (lines that are not events are passed over).
+    pub fn next(&mut self, timeout: Duration) -> Option<PeerEvent> {
+        let line = self
+            .process
+            .stdout()
+            .wait_next(&mut self.cursor, timeout, |l| parse_peer_line(l).is_some())?;
+        parse_peer_line(&line)
     }
 
     /// The next sample, waiting at most `timeout` (match events are skipped).
-    pub fn next_sample(&self, timeout: Duration) -> Option<Sample> {
+    pub fn next_sample(&mut self, timeout: Duration) -> Option<Sample> {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -300,7 +159,7 @@ impl Peer {
 
     /// Samples until one satisfies `pred` (returned last), within `timeout`.
     pub fn samples_until(
-        &self,
+        &mut self,
         timeout: Duration,
         mut pred: impl FnMut(&Sample) -> bool,
     ) -> Vec<Sample> {
@@ -325,7 +184,7 @@ impl Peer {
     }
 
     /// Every sample that arrives within `window`.
-    pub fn samples_for(&self, window: Duration) -> Vec<Sample> {
+    pub fn samples_for(&mut self, window: Duration) -> Vec<Sample> {
         let deadline = Instant::now() + window;
         let mut got = Vec::new();
         while let Some(s) = self.next_sample(deadline.saturating_duration_since(Instant::now())) {
@@ -336,16 +195,14 @@ impl Peer {
 
     /// Closes the peer's stdin; it exits.
     pub fn stop(mut self) {
-        drop(self.stdin.take());
-        let _ = wait_bounded(&mut self.child.0, WAIT);
+        self.process.close_stdin();
+        let _ = self.process.wait_exit(WAIT);
     }
 }
 
 /// The `onav-drive` process.
 pub struct DriveProcess {
-    /// The child.
-    pub child: Guard,
-    lines: Receiver<String>,
+    process: Process,
     /// The config file's folder (kept until the process ends).
     pub _dir: tempfile::TempDir,
 }
@@ -353,53 +210,34 @@ pub struct DriveProcess {
 impl DriveProcess {
     /// Writes `table` (a `[drive]` table body) to a file, starts `onav-drive --config FILE`
     /// under `prefix`, and waits for `READY`.
-    pub fn start(prefix: &str, table: &str) -> DriveProcess {
+    pub fn start(prefix: &Prefix, table: &str) -> DriveProcess {
         let dir = tempfile::tempdir().expect("tempdir");
         let config = dir.path().join("drive.toml");
         std::fs::write(&config, table).expect("config");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_onav-drive"))
+        let spec = Spec::new("drive", env!("CARGO_BIN_EXE_onav-drive"))
             .arg("--config")
             .arg(&config)
-            .env(onav_bus::PREFIX_ENV, prefix)
+            .env(onav_bus::PREFIX_ENV, prefix.as_str())
             .env(
                 "RUST_LOG",
                 "info,rustdds=warn,ros2_client=warn,ros2_client::distributions=error",
             )
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("onav-drive starts");
-        let stdout = child.stdout.take().expect("stdout");
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        let drive = DriveProcess {
-            child: Guard(child),
-            lines,
-            _dir: dir,
-        };
-        match drive.lines.recv_timeout(WAIT) {
-            Ok(line) if line.trim() == "READY" => drive,
-            other => panic!("onav-drive did not print READY: {other:?}"),
+            .stdout(Output::keep());
+        let mut process = Process::spawn(&spec).expect("onav-drive starts");
+        if let Err(e) = process.wait_ready(WAIT) {
+            panic!(
+                "onav-drive did not print READY: {e}: {:?}",
+                process.stdout().all()
+            );
         }
+        DriveProcess { process, _dir: dir }
     }
 
     /// Sends SIGINT, waits (bounded) for the exit, returns the status and the stdout lines.
     pub fn interrupt(mut self) -> (Option<ExitStatus>, Vec<String>) {
-        let pid = i32::try_from(self.child.0.id()).expect("pid");
-        // SAFETY: kill(2) on our own child's pid with a valid signal has no memory effects.
-        unsafe {
-            libc::kill(pid, libc::SIGINT);
-        }
-        let status = wait_bounded(&mut self.child.0, WAIT);
-        let lines = self.lines.try_iter().collect();
-        (status, lines)
+        self.process.signal(libc::SIGINT).expect("SIGINT");
+        let status = self.process.wait_exit(WAIT).ok();
+        (status, self.process.stdout().all())
     }
 }
 
@@ -413,8 +251,8 @@ pub struct FakeLoop {
 
 impl FakeLoop {
     /// Opens the command publisher under `prefix`.
-    pub fn open(prefix: &str) -> FakeLoop {
-        let bus = Bus::open_with_prefix("drive-test-loop", prefix).expect("bus");
+    pub fn open(prefix: &Prefix) -> FakeLoop {
+        let bus = Bus::open_with_prefix("drive-test-loop", prefix.as_str()).expect("bus");
         let publisher = bus.cmd_publisher().expect("cmd publisher");
         FakeLoop {
             bus,
@@ -447,7 +285,7 @@ impl FakeLoop {
     /// `timeout` passes; `until` sees each new peer sample. Returns the samples seen.
     pub fn stream_until(
         &mut self,
-        peer: &Peer,
+        peer: &mut Peer,
         command: (f64, f64, DriveMode),
         period: Duration,
         timeout: Duration,

@@ -1,16 +1,20 @@
-//! Shared helpers of the fault drills (tests/faults_*.rs, tests/bad_config.rs, tests/load.rs): the
-//! stack's processes started one by one under a test's own iceoryx2 prefix, a fake Vicon that
-//! sends real UDP datagrams built with `onav_wire::vicon::encode_frame`, and a bus probe that
-//! records what the loop publishes.
+//! Shared helpers of the whole-process tests: the stack's processes started one by one under a
+//! test's own iceoryx2 prefix ([`Proc`], on `onav_proc`), a fake Vicon that sends real UDP
+//! datagrams built with `onav_wire::vicon::encode_frame`, a bus probe that records what the loop
+//! publishes, and what the loop's own stamps say about its deadlines ([`Trip`], [`Ticking`]).
 #![allow(dead_code)]
 
-use std::io::{BufRead, BufReader};
 use std::net::{SocketAddr, UdpSocket};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::Path;
+use std::process::ExitStatus;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{mpsc, Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+use onav_proc::{Forward, Lines, Output, Process, Spec};
+
+#[allow(unused_imports)]
+pub use super::common::{bin, Prefix};
 
 use onav_bus::ipc::{Bus, Subscriber};
 use onav_bus::{
@@ -26,162 +30,42 @@ pub fn monotonic_now() -> u64 {
 /// Longest bounded wait of the drills (READY, an expected command or event).
 pub const WAIT: Duration = Duration::from_secs(15);
 
-/// A binary of the stack, as cargo built it for this test run from the current source (cargo
-/// rebuilds every binary of this package before it runs its tests, so none can be stale).
-pub fn bin(name: &str) -> PathBuf {
-    PathBuf::from(match name {
-        "onav" => env!("CARGO_BIN_EXE_onav"),
-        "onav-loop" => env!("CARGO_BIN_EXE_onav-loop"),
-        "onav-ingest" => env!("CARGO_BIN_EXE_onav-ingest"),
-        "onav-logger" => env!("CARGO_BIN_EXE_onav-logger"),
-        "onav-drive" => env!("CARGO_BIN_EXE_onav-drive"),
-        "onav-sim" => env!("CARGO_BIN_EXE_onav-sim"),
-        "onav-replay" => env!("CARGO_BIN_EXE_onav-replay"),
-        other => panic!("{other} is not a binary of the onav package"),
-    })
-}
-
-/// A test's iceoryx2 prefix; dropping it removes what iceoryx2 left under it in /dev/shm and
-/// /tmp/iceoryx2. Declare it before the processes so it is dropped after them.
-pub struct Prefix(pub String);
-
-impl Prefix {
-    /// A unique prefix for `test` (pid and name).
-    pub fn new(test: &str) -> Prefix {
-        Prefix(super::common::unique_prefix(test))
-    }
-
-    /// The prefix text.
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-
-    /// Files iceoryx2 keeps under this prefix right now.
-    pub fn shm_files(&self) -> Vec<String> {
-        let mut v = Vec::new();
-        for dir in ["/dev/shm", "/tmp/iceoryx2"] {
-            if let Ok(entries) = std::fs::read_dir(dir) {
-                for e in entries.flatten() {
-                    let name = e.file_name().to_string_lossy().into_owned();
-                    if name.contains(&self.0) {
-                        v.push(name);
-                    }
-                }
-            }
-        }
-        v
-    }
-}
-
-impl Drop for Prefix {
-    fn drop(&mut self) {
-        super::common::clean_prefix(&self.0);
-        // iceoryx2 also keeps node and service records one level down (/tmp/iceoryx2/nodes/,
-        // /tmp/iceoryx2/services/, ...): remove whatever names the prefix, two levels deep.
-        // Returns whether it removed anything; a folder emptied of our records goes too.
-        fn sweep(dir: &Path, prefix: &str, depth: u32) -> bool {
-            let Ok(entries) = std::fs::read_dir(dir) else {
-                return false;
-            };
-            let mut removed = false;
-            for e in entries.flatten() {
-                let path = e.path();
-                if e.file_name().to_string_lossy().contains(prefix) {
-                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-                    removed = true;
-                } else if depth > 0 && path.is_dir() && sweep(&path, prefix, depth - 1) {
-                    let _ = std::fs::remove_dir(&path);
-                    removed = true;
-                }
-            }
-            removed
-        }
-        sweep(Path::new("/dev/shm"), &self.0, 0);
-        sweep(Path::new("/tmp/iceoryx2"), &self.0, 2);
-    }
-}
-
-/// Output lines of a child, kept for assertions.
-#[derive(Clone, Default)]
-pub struct Lines(Arc<Mutex<Vec<String>>>);
-
-impl Lines {
-    /// Every line so far, joined.
-    pub fn text(&self) -> String {
-        self.0.lock().map(|v| v.join("\n")).unwrap_or_default()
-    }
-    /// Every line so far.
-    pub fn all(&self) -> Vec<String> {
-        self.0.lock().map(|v| v.clone()).unwrap_or_default()
-    }
-}
-
-/// A process of the stack, killed (SIGKILL) and reaped when dropped.
+/// A process of the test, on `onav_proc`: stdout and stderr kept (and echoed to the test's
+/// stderr as `[name] line` with `ONAV_TEST_ECHO`), stdin a pipe kept open while it lives (the
+/// DDS peer exits at its end). Killed (SIGKILL) and reaped when dropped; its stderr is printed
+/// then if the test is failing.
 pub struct Proc {
     /// Short name for messages.
     pub name: String,
-    /// The child.
-    pub child: Child,
-    /// Its stdout lines.
-    pub stdout: Lines,
-    /// Its stderr lines.
-    pub stderr: Lines,
-    stdout_rx: mpsc::Receiver<String>,
-}
-
-/// Forwards a pipe's lines into `lines` (and `tx`), and echoes them to the test's stderr.
-fn pump_lines<R: std::io::Read + Send + 'static>(
-    name: String,
-    pipe: R,
-    lines: Lines,
-    tx: Option<mpsc::Sender<String>>,
-) {
-    std::thread::spawn(move || {
-        for line in BufReader::new(pipe).lines().map_while(Result::ok) {
-            if std::env::var_os("ONAV_TEST_ECHO").is_some() {
-                eprintln!("[{name}] {line}");
-            }
-            if let Ok(mut v) = lines.0.lock() {
-                v.push(line.clone());
-            }
-            if let Some(tx) = &tx {
-                let _ = tx.send(line);
-            }
-        }
-    });
+    process: Process,
+    echo: bool,
 }
 
 impl Proc {
     /// Starts `program` with `args` under `prefix` and does not wait for anything.
     pub fn spawn_raw(name: &str, program: &Path, args: &[&str], prefix: &str) -> Proc {
-        Proc::spawn_with(name, Command::new(program).args(args), prefix)
+        Proc::start(Spec::new(name, program).args(args), prefix)
     }
 
-    /// Starts a prepared command under `prefix` (stdout and stderr captured).
-    pub fn spawn_with(name: &str, command: &mut Command, prefix: &str) -> Proc {
-        let mut child = command
+    /// Starts a prepared spec under `prefix` (its stdin, stdout and stderr set as above).
+    pub fn start(spec: Spec, prefix: &str) -> Proc {
+        let echo = std::env::var_os("ONAV_TEST_ECHO").is_some();
+        let lines = Output::Lines {
+            forward: echo.then_some(Forward::Stderr),
+            keep: true,
+        };
+        let name = spec.name.clone();
+        let spec = spec
             .env(onav_bus::PREFIX_ENV, prefix)
             .env("NO_COLOR", "1")
-            .stdin(Stdio::piped()) // kept open while the process lives (the DDS peer exits on EOF)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        let stdout = Lines::default();
-        let stderr = Lines::default();
-        let (tx, stdout_rx) = mpsc::channel();
-        if let Some(out) = child.stdout.take() {
-            pump_lines(name.to_string(), out, stdout.clone(), Some(tx));
-        }
-        if let Some(err) = child.stderr.take() {
-            pump_lines(name.to_string(), err, stderr.clone(), None);
-        }
+            .stdin_piped()
+            .stdout(lines.clone())
+            .stderr(lines);
+        let process = Process::spawn(&spec).unwrap_or_else(|e| panic!("{e}"));
         Proc {
-            name: name.to_string(),
-            child,
-            stdout,
-            stderr,
-            stdout_rx,
+            name,
+            process,
+            echo,
         }
     }
 
@@ -195,66 +79,57 @@ impl Proc {
     /// Waits (bounded) for `READY` on stdout; fails the test with the process's output if it
     /// exits or takes too long.
     pub fn wait_ready(&mut self) {
-        if self.wait_line(|l| l.trim() == "READY", WAIT).is_none() {
+        if let Err(e) = self.process.wait_ready(WAIT) {
             panic!(
-                "{} not READY within {WAIT:?} (exit {:?})\nstdout:\n{}\nstderr:\n{}",
-                self.name,
-                self.child.try_wait().ok().flatten(),
-                self.stdout.text(),
-                self.stderr.text()
+                "{e}\nstdout:\n{}\nstderr:\n{}",
+                self.stdout().text(),
+                self.stderr().text()
             );
         }
     }
 
-    /// The next stdout line matching `pred` within `limit`, or `None` (timeout or exit).
-    pub fn wait_line(&mut self, pred: impl Fn(&str) -> bool, limit: Duration) -> Option<String> {
-        let end = Instant::now() + limit;
-        loop {
-            let left = end.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return None;
-            }
-            match self.stdout_rx.recv_timeout(left) {
-                Ok(line) if pred(&line) => return Some(line),
-                Ok(_) => {}
-                Err(mpsc::RecvTimeoutError::Timeout) => return None,
-                Err(mpsc::RecvTimeoutError::Disconnected) => return None,
-            }
-        }
+    /// Its stdout lines.
+    pub fn stdout(&self) -> &Lines {
+        self.process.stdout()
     }
 
-    /// The first stderr line matching `pred` within `limit` (polled), or `None`.
+    /// Its stderr lines.
+    pub fn stderr(&self) -> &Lines {
+        self.process.stderr()
+    }
+
+    /// The next stdout line (after the last one this returned) matching `pred` within
+    /// `limit`, or `None` (timeout or exit).
+    pub fn wait_line(&mut self, pred: impl Fn(&str) -> bool, limit: Duration) -> Option<String> {
+        self.process.wait_stdout_line(limit, pred)
+    }
+
+    /// The first stderr line matching `pred` within `limit`, or `None`.
     pub fn wait_stderr(&self, pred: impl Fn(&str) -> bool, limit: Duration) -> Option<String> {
-        let end = Instant::now() + limit;
-        loop {
-            if let Some(l) = self.stderr.all().into_iter().find(|l| pred(l)) {
-                return Some(l);
-            }
-            if Instant::now() >= end {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        self.stderr().wait_for(0, limit, pred).map(|(_, l)| l)
+    }
+
+    /// Its exit status, if it has exited.
+    pub fn try_wait(&mut self) -> Option<ExitStatus> {
+        self.process.try_wait().unwrap_or_else(|e| panic!("{e}"))
     }
 
     /// The process id.
     pub fn pid(&self) -> libc::pid_t {
-        self.child.id() as libc::pid_t
+        self.process.id() as libc::pid_t
     }
 
     /// Sends `signal` to the process.
-    pub fn signal(&self, signal: libc::c_int) {
-        // SAFETY: kill(2) on our own child's pid with a standard signal touches no memory.
-        unsafe {
-            libc::kill(self.pid(), signal);
-        }
+    pub fn signal(&mut self, signal: libc::c_int) {
+        self.process
+            .signal(signal)
+            .unwrap_or_else(|e| panic!("{e}"));
     }
 
     /// `kill -9` and reap; returns the CLOCK_MONOTONIC time just before the signal.
     pub fn kill9(&mut self) -> u64 {
         let at = monotonic_ns();
-        self.signal(libc::SIGKILL);
-        let _ = self.child.wait();
+        self.process.kill().unwrap_or_else(|e| panic!("{e}"));
         at
     }
 
@@ -264,31 +139,26 @@ impl Proc {
         self.wait_exit(limit)
     }
 
-    /// Waits up to `limit` for the process to exit by itself.
+    /// Waits up to `limit` for the process to exit by itself (SIGKILL and a failed test past
+    /// that); its output is all in [`Proc::stdout`] and [`Proc::stderr`] then.
     pub fn wait_exit(&mut self, limit: Duration) -> ExitStatus {
-        let end = Instant::now() + limit;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                // Let the output threads reach the end of the pipes.
-                std::thread::sleep(Duration::from_millis(20));
-                return status;
+        match self.process.wait_exit(limit) {
+            Ok(status) => status,
+            Err(e) => {
+                let _ = self.process.kill();
+                panic!("{e}\nstderr:\n{}", self.stderr().text());
             }
-            if Instant::now() > end {
-                let _ = self.child.kill();
-                let _ = self.child.wait();
-                panic!(
-                    "{} did not exit within {limit:?}\nstderr:\n{}",
-                    self.name,
-                    self.stderr.text()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(5));
         }
+    }
+
+    /// Closes its stdin.
+    pub fn close_stdin(&mut self) {
+        self.process.close_stdin();
     }
 
     /// Lines of stderr that report an error: tracing `ERROR`/`WARN`, iceoryx2's `[E]`/`[F]`/`[W]`, panics.
     pub fn error_lines(&self) -> Vec<String> {
-        self.stderr
+        self.stderr()
             .all()
             .into_iter()
             .filter(|l| {
@@ -305,10 +175,44 @@ impl Proc {
 
 impl Drop for Proc {
     fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
+        let _ = self.process.kill();
+        if std::thread::panicking() && !self.echo {
+            eprintln!("--- {} stderr ---\n{}", self.name, self.stderr().text());
         }
-        let _ = self.child.wait();
+    }
+}
+
+/// A running `onav-ingest` (its log at `info`), READY awaited.
+pub struct Ingest(pub Proc);
+
+impl Ingest {
+    /// Starts `onav-ingest --config CONFIG ARGS...` under `prefix` and waits for its READY.
+    pub fn start(prefix: &str, config: &Path, args: &[&str]) -> Ingest {
+        let spec = Spec::new("ingest", bin("onav-ingest"))
+            .arg("--config")
+            .arg(config)
+            .args(args)
+            .env("RUST_LOG", "info");
+        let mut p = Proc::start(spec, prefix);
+        p.wait_ready();
+        Ingest(p)
+    }
+
+    /// Sends `signal`; returns the exit code and the `onav-ingest stats:` line it printed
+    /// (bounded waits).
+    pub fn stop(mut self, signal: libc::c_int) -> (i32, String) {
+        self.0.signal(signal);
+        let stats = self
+            .0
+            .wait_line(|l| l.starts_with("onav-ingest stats:"), WAIT)
+            .unwrap_or_else(|| panic!("no stats line after signal {signal}"));
+        let status = self.0.wait_exit(WAIT);
+        (status.code().unwrap_or(-1), stats)
+    }
+
+    /// Its stderr (the log) so far.
+    pub fn log(&self) -> String {
+        self.0.stderr().text()
     }
 }
 
@@ -610,12 +514,22 @@ impl Probe {
         from: usize,
         kind: TrialEventKind,
     ) -> Option<TrialEvent> {
+        self.event_where(limit, from, |e| e.event_kind() == Ok(kind))
+    }
+
+    /// Pumps until an event with index >= `from` in the event log satisfies `pred`; returns it.
+    pub fn event_where(
+        &mut self,
+        limit: Duration,
+        from: usize,
+        pred: impl Fn(&TrialEvent) -> bool,
+    ) -> Option<TrialEvent> {
         let end = Instant::now() + limit;
         loop {
             self.pump();
             if let Some(e) = self.event_log[from.min(self.event_log.len())..]
                 .iter()
-                .find(|e| e.event_kind() == Ok(kind))
+                .find(|e| pred(e))
             {
                 return Some(*e);
             }
@@ -678,10 +592,18 @@ impl Trip {
 /// The trip of the failsafe at `failsafe_tick`: `fresh` is the first tick that used the frame
 /// the failsafe tick still holds (same `input_published_ns`).
 pub fn trip_delay(probe: &mut Probe, failsafe_tick: u64) -> Trip {
-    let trip = probe.timing_of(failsafe_tick);
-    let mut fresh = probe.timing_of(failsafe_tick - 1);
+    probe.timing_of(failsafe_tick);
+    probe.timing_of(failsafe_tick - 1);
+    trip_of(&probe.timings, failsafe_tick)
+}
+
+/// [`trip_delay`] over timing records by tick (the failsafe tick's and the one before it
+/// present).
+pub fn trip_of(timings: &std::collections::BTreeMap<u64, TickTiming>, failsafe_tick: u64) -> Trip {
+    let trip = timings[&failsafe_tick];
+    let mut fresh = timings[&(failsafe_tick - 1)];
     for tick in (0..failsafe_tick - 1).rev() {
-        let Some(earlier) = probe.timings.get(&tick).copied() else {
+        let Some(earlier) = timings.get(&tick).copied() else {
             break;
         };
         if earlier.input_published_ns != trip.input_published_ns {
@@ -695,6 +617,79 @@ pub fn trip_delay(probe: &mut Probe, failsafe_tick: u64) -> Trip {
             .saturating_sub(fresh.input_received_ns),
         lateness_ns: trip.input_received_ns.saturating_sub(trip.deadline_ns),
         overruns: trip.overruns.saturating_sub(fresh.overruns),
+    }
+}
+
+/// The robot's command timeout as `onav-drive` applies it by default (`command_timeout_s`
+/// 0.25 s): a longer stretch without a command stops the robot.
+pub const ROBOT_COMMAND_TIMEOUT_NS: u64 = 250_000_000;
+
+/// How the loop ticked over a stretch of time, from its own stamps (TickTiming, DriveCommand)
+/// as the probe recorded them.
+#[derive(Debug, Clone, Copy)]
+pub struct Ticking {
+    /// Ticks whose deadline falls in the stretch.
+    pub ticks: u64,
+    /// Tick numbers missing on the bus between the stretch's first and last tick.
+    pub missing_ticks: u64,
+    /// Deadlines the loop missed in the stretch (TickTiming.overruns).
+    pub overruns: u64,
+    /// Mean interval between successive ticks' wake-ups, ns.
+    pub mean_interval_ns: f64,
+    /// Longest stretch between two successive commands (their stamps), ns.
+    pub longest_command_gap_ns: u64,
+}
+
+impl Ticking {
+    /// The loop's ticking with deadlines in `from_ns..=to_ns` (CLOCK_MONOTONIC).
+    pub fn of(probe: &Probe, from_ns: u64, to_ns: u64) -> Ticking {
+        let window: Vec<&TickTiming> = probe
+            .timings
+            .values()
+            .filter(|t| t.deadline_ns >= from_ns && t.deadline_ns <= to_ns)
+            .collect();
+        let (first, last) = match (window.first(), window.last()) {
+            (Some(f), Some(l)) => (**f, **l),
+            _ => panic!("no tick of the loop between {from_ns} and {to_ns}"),
+        };
+        let ticks = window.len() as u64;
+        let stamps: Vec<u64> = probe
+            .cmds
+            .iter()
+            .map(|c| c.stamp_ns)
+            .filter(|s| (from_ns..=to_ns).contains(s))
+            .collect();
+        Ticking {
+            ticks,
+            missing_ticks: (last.tick - first.tick + 1) - ticks,
+            overruns: last.overruns - first.overruns,
+            mean_interval_ns: (last.wake_ns - first.wake_ns) as f64 / (ticks.max(2) - 1) as f64,
+            longest_command_gap_ns: stamps.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0),
+        }
+    }
+
+    /// What a user relies on: the loop kept its period on average (the mean interval between
+    /// ticks within 10 % of the period: at most one deadline in ten missed), kept ticking
+    /// (every tick on the bus), and its commands never stopped for as long as the robot's
+    /// command timeout. The overruns themselves are for the caller to print, never to assert: a
+    /// loaded machine can always cause one.
+    pub fn assert_kept(&self, period_ns: u64, what: &str) {
+        assert!(self.ticks > 1, "{what}: the loop did not tick ({self:?})");
+        assert_eq!(
+            self.missing_ticks, 0,
+            "{what}: ticks missing on the bus ({self:?})"
+        );
+        assert!(
+            self.mean_interval_ns <= 1.1 * period_ns as f64,
+            "{what}: the loop did not keep its period: mean interval {:.2} ms for {:.2} ms ({self:?})",
+            self.mean_interval_ns / 1e6,
+            period_ns as f64 / 1e6
+        );
+        assert!(
+            self.longest_command_gap_ns < ROBOT_COMMAND_TIMEOUT_NS,
+            "{what}: no command for {:.0} ms, long enough to stop the robot ({self:?})",
+            self.longest_command_gap_ns as f64 / 1e6
+        );
     }
 }
 

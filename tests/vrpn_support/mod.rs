@@ -1,17 +1,16 @@
 //! Test helpers for the VRPN tests: a VRPN tracker server on 127.0.0.1 that speaks the protocol
-//! byte for byte through `onav_wire::vrpn`'s encoder, and the real `onav-ingest` binary.
+//! byte for byte through `onav_wire::vrpn`'s encoder (the real `onav-ingest` is
+//! tests/support's `Ingest`).
 
 #![allow(clippy::unwrap_used, dead_code)] // Tests may unwrap (shop rule); not every test uses all.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use onav_bus::ipc::{Subscriber, PREFIX_ENV};
+use onav_bus::ipc::Subscriber;
 use onav_bus::MocapFrame;
 use onav_wire::vrpn::{self, Message, MessageBody, PosQuat, Timestamp};
 
@@ -317,97 +316,6 @@ impl Drop for Peer {
     }
 }
 
-/// A running `onav-ingest`, killed if the test fails before stopping it (its log is then printed).
-pub struct Ingest {
-    child: Child,
-    lines: Receiver<String>,
-    log: PathBuf,
-}
-
-impl Ingest {
-    /// Starts the binary on `config`; its stderr goes to `log.txt` next to the config.
-    pub fn start(prefix: &str, config: &Path) -> Ingest {
-        let log = config.with_file_name("log.txt");
-        let stderr = std::fs::File::create(&log).expect("log file");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_onav-ingest"))
-            .arg("--config")
-            .arg(config)
-            .env(PREFIX_ENV, prefix)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::piped())
-            .stderr(stderr)
-            .spawn()
-            .expect("spawn onav-ingest");
-        let stdout = child.stdout.take().expect("stdout piped");
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        Ingest { child, lines, log }
-    }
-
-    /// The next stdout line that starts with `prefix`, within `timeout`.
-    pub fn line_starting(&self, prefix: &str, timeout: Duration) -> String {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) if line.starts_with(prefix) => return line,
-                Ok(_) => {}
-                Err(RecvTimeoutError::Timeout) => panic!("no {prefix:?} line within {timeout:?}"),
-                Err(RecvTimeoutError::Disconnected) => {
-                    panic!("onav-ingest closed stdout before {prefix:?}")
-                }
-            }
-        }
-    }
-
-    /// Sends SIGTERM, then returns the exit code and the stats line within a bounded wait.
-    pub fn stop(mut self) -> (i32, String) {
-        // SAFETY: kill(2) on our own child's pid; no memory is involved.
-        let rc = unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
-        assert_eq!(rc, 0, "kill failed");
-        let stats = self.line_starting("onav-ingest stats:", WAIT);
-        loop {
-            match self.lines.recv_timeout(WAIT) {
-                Ok(_) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
-                Err(RecvTimeoutError::Timeout) => panic!("onav-ingest did not exit after SIGTERM"),
-            }
-        }
-        let status = self.child.wait().expect("wait");
-        (status.code().unwrap_or(-1), stats)
-    }
-
-    /// The stderr log so far.
-    pub fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-}
-
-impl Drop for Ingest {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        if std::thread::panicking() {
-            eprintln!("--- onav-ingest stderr ---\n{}", self.log());
-        }
-    }
-}
-
-/// An iceoryx2 prefix no other test or run shares.
-pub fn unique_prefix(test: &str) -> String {
-    format!(
-        "onav_test_vrpn_{test}_{}_{}_",
-        std::process::id(),
-        onav_bus::monotonic_ns() % 1_000_000_000
-    )
-}
-
 /// A bare ingest config for a VRPN server on `port`, Tracker0 sensors 0 and 1 as jackal and h1,
 /// with `extra` lines added to the `[vrpn]` table.
 pub fn write_config(dir: &Path, port: u16, extra: &str) -> PathBuf {
@@ -504,8 +412,5 @@ pub fn assert_frame_is_what_was_sent(frame: &MocapFrame) {
 
 /// The value of `key=` in a stats line.
 pub fn stat(line: &str, key: &str) -> u64 {
-    line.split_whitespace()
-        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("no {key} in {line:?}"))
+    super::support::field(line, key).unwrap_or_else(|| panic!("no {key} in {line:?}"))
 }
