@@ -45,6 +45,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use onav_bus::ipc::{Bus, IpcService, Payload, Publisher, Subscriber};
+use onav_bus::prefix::OwnedPrefix;
 use onav_bus::{Body, DriveCommand, DriveMode, MocapFrame, MAX_BODIES};
 use serde_json::json;
 
@@ -75,9 +76,10 @@ fn command() -> DriveCommand {
     cmd
 }
 
-/// A prefix no other process of the host uses: the bench, the side and the process id.
+/// A prefix no other process of the host uses: the bench, the side and the process id (never
+/// under the default `onav_`, which a real stack on the host uses).
 fn unique_prefix(side: &str) -> String {
-    format!("onav_bench_{side}_{}_", std::process::id())
+    format!("onavbench_{side}_{}_", std::process::id())
 }
 
 /// The stack's ports, opened through `onav_bus::ipc` as every onav process opens them.
@@ -543,6 +545,9 @@ fn report(since: SystemTime, payloads: &[(&str, Vec<PairedFigure>)]) {
 }
 
 fn main() {
+    // Both sides' iceoryx2 files go when main returns (declared first: dropped last).
+    let _stack_files = OwnedPrefix::new(unique_prefix("stack"));
+    let _bare_files = OwnedPrefix::new(unique_prefix("bare"));
     let since = SystemTime::now() - Duration::from_secs(1);
     let mut c = Criterion::default().configure_from_args();
     let mut frames = Hop::open(full_frame());

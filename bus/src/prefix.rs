@@ -132,6 +132,14 @@ impl OwnedPrefix {
     }
 }
 
+impl std::ops::Deref for OwnedPrefix {
+    type Target = str;
+
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
 impl Drop for OwnedPrefix {
     fn drop(&mut self) {
         remove_prefix_files(&self.0);

@@ -3,23 +3,19 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use onav_bus::ipc::{qos, Bus, Payload, PREFIX_ENV};
+use onav_bus::prefix::OwnedPrefix;
 use onav_bus::{
     Body, DriveCommand, DriveMode, MocapFrame, NavState, Origin, TickTiming, TrialEvent,
     TrialEventKind,
 };
 
-/// A prefix no other test (or run) uses.
-fn unique_prefix() -> String {
-    static COUNTER: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "onavt_{}_{}_",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
+/// A prefix no other test (or run) uses, never the default `onav_`; its files are removed when
+/// it is dropped (declare it before the buses that use it).
+fn unique_prefix() -> OwnedPrefix {
+    OwnedPrefix::unique("bus")
 }
 
 const WAIT: Duration = Duration::from_secs(10);
@@ -301,7 +297,7 @@ fn wait_wakes_on_publish_and_times_out_when_nothing_comes() {
 
     // A publisher in another thread (its own node) publishes once the waiter is asleep.
     let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
-    let thread_prefix = prefix.clone();
+    let thread_prefix = prefix.to_string();
     let publisher_thread = std::thread::spawn(move || {
         let bus = Bus::open_with_prefix("publisher", &thread_prefix).unwrap();
         let mut publisher = bus.mocap_publisher().unwrap();
@@ -359,8 +355,9 @@ fn a_waitset_wakes_on_the_subscriber_listener() {
 
 #[test]
 fn two_prefixes_do_not_see_each_other() {
-    let one = Bus::open_with_prefix("same-name", &unique_prefix()).unwrap();
-    let other = Bus::open_with_prefix("same-name", &unique_prefix()).unwrap();
+    let (first, second) = (unique_prefix(), unique_prefix());
+    let one = Bus::open_with_prefix("same-name", &first).unwrap();
+    let other = Bus::open_with_prefix("same-name", &second).unwrap();
     let mut publisher = one.mocap_publisher().unwrap();
     let mut foreign = other.mocap_subscriber().unwrap();
     let mut own = one.mocap_subscriber().unwrap();

@@ -31,6 +31,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::ServiceName;
 use onav_bus::ipc::Bus;
+use onav_bus::prefix::OwnedPrefix;
 use onav_bus::{monotonic_ns, DriveCommand, DriveMode};
 use onav_drive::config::DriveConfig;
 use onav_drive::dds::{qos_profile, type_name, CmdVelPublisher};
@@ -190,9 +191,11 @@ fn main() {
 
     // iceoryx2: a bare service and the bus's polled path under one prefix, the bus's woken
     // path under another, the drive's own command service under a third.
-    let pid = std::process::id();
-    let hop_bus =
-        Bus::open_with_prefix("bench-hop", &format!("onav_bench_hop_{pid}_")).expect("bus");
+    // Prefixes of this run's own (never the default `onav_`), their files removed at the end.
+    let hop_prefix = OwnedPrefix::unique("benchhop");
+    let woken_prefix = OwnedPrefix::unique("benchwoken");
+    let drive_prefix = OwnedPrefix::unique("benchdrv");
+    let hop_bus = Bus::open_with_prefix("bench-hop", &hop_prefix).expect("bus");
     let mut bus_pub = hop_bus.cmd_publisher().expect("publisher");
     let mut polled_sub = hop_bus.cmd_subscriber().expect("subscriber");
     let bare = hop_bus
@@ -203,10 +206,8 @@ fn main() {
         .expect("bare service");
     let bare_pub = bare.publisher_builder().create().expect("bare publisher");
     let bare_sub = bare.subscriber_builder().create().expect("bare subscriber");
-    let woken_prefix = format!("onav_bench_woken_{pid}_");
     let woken_bus = Bus::open_with_prefix("bench-woken", &woken_prefix).expect("bus");
     let mut woken_pub = woken_bus.cmd_publisher().expect("publisher");
-    let drive_prefix = format!("onav_bench_drv_{pid}_");
     let drive_bus = Bus::open_with_prefix("bench-drive", &drive_prefix).expect("bus");
     let mut cmd_pub = drive_bus.cmd_publisher().expect("publisher");
 
@@ -215,7 +216,7 @@ fn main() {
     let (iox_tx, iox_rx) = mpsc::channel::<(u64, u64)>();
     let iox_thread = {
         let stop = Arc::clone(&stop);
-        let prefix = woken_prefix.clone();
+        let prefix = woken_prefix.to_string();
         let (ready_tx, ready_rx) = mpsc::channel();
         let handle = std::thread::spawn(move || {
             let bus = Bus::open_with_prefix("bench-hop-woken", &prefix).expect("bus");
@@ -273,9 +274,10 @@ fn main() {
     let drive_stop = Arc::new(AtomicBool::new(false));
     let drive_thread = {
         let drive_stop = Arc::clone(&drive_stop);
+        let prefix = drive_prefix.to_string();
         let (ready_tx, ready_rx) = mpsc::channel();
         let handle = std::thread::spawn(move || {
-            let bus = Bus::open_with_prefix("bench-drive-loop", &drive_prefix).expect("bus");
+            let bus = Bus::open_with_prefix("bench-drive-loop", &prefix).expect("bus");
             let writer = CmdVelPublisher::open(&drive_config).expect("drive writer");
             run_with(&drive_config, &bus, &writer, &drive_stop, |_| {
                 let _ = ready_tx.send(());
@@ -478,6 +480,9 @@ fn main() {
     );
     if lost > rounds / 10 {
         eprintln!("cmd_latency: {lost} samples lost");
+        // exit skips destructors: the ports and prefixes go first.
+        drop((hop_bus, woken_bus, drive_bus));
+        drop((hop_prefix, woken_prefix, drive_prefix));
         std::process::exit(1);
     }
 }

@@ -76,7 +76,8 @@ fn frame(n: u64, tracked: bool) -> MocapFrame {
 
 #[test]
 fn a_tick_allocates_only_iceoryx2s_one_arc_per_published_sample() {
-    let prefix = format!("onavl_alloc_{}_", std::process::id());
+    // The test's own prefix; its files are removed when it is dropped, after the buses.
+    let prefix = onav_bus::prefix::OwnedPrefix::unique("alloc");
     let loop_bus = Bus::open_with_prefix("loop", &prefix).unwrap();
     let source_bus = Bus::open_with_prefix("source", &prefix).unwrap();
     let config = LoopConfig::from_toml_str(
