@@ -1535,7 +1535,11 @@ mod tests {
         assert_eq!(errors.len(), 1, "the first error is returned once");
         let text = errors[0].to_string();
         assert!(text.contains("/media/usb/trial.mcap"), "{text}");
-        assert!(text.contains("No space left on device"), "{text}");
+        // ENOSPC by its number (the OS's text for it is not ours to match).
+        assert!(
+            text.contains(&format!("(os error {})", libc::ENOSPC)),
+            "{text}"
+        );
         assert!(w.error().is_some());
         assert!(
             !w.maybe_flush(u64::MAX).unwrap(),
