@@ -201,19 +201,8 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
         Some(2),
         "a trial file could not be written completely"
     );
-    let counts: Vec<String> = logger
-        .stdout()
-        .all()
-        .into_iter()
-        .filter(|l| l.starts_with("COUNTS "))
-        .collect();
-    let lost = |topic: &str| {
-        counts
-            .iter()
-            .find(|l| l.split_whitespace().nth(1) == Some(topic))
-            .and_then(|l| field(l, "lost"))
-            .unwrap_or_else(|| panic!("no COUNTS for {topic}: {counts:?}"))
-    };
+    let counts = Counts::of(&logger);
+    let lost = |topic: &str| counts.get(topic, "lost");
     for topic in [
         "/onav/robot/cmd",
         "/onav/control/state",
@@ -232,7 +221,10 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
             .expect("open the failed file");
     let read = reader.by_ref().filter(|m| m.is_ok()).count();
     assert!(read > 0, "nothing readable in the failed file");
-    eprintln!("disk full: {read} messages readable; {}", counts.join("; "));
+    eprintln!(
+        "disk full: {read} messages readable; {}",
+        counts.0.join("; ")
+    );
 }
 
 #[test]

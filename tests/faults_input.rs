@@ -219,12 +219,7 @@ impl Drill {
             "ingest: {status}\n{}",
             self.ingest.stderr().text()
         );
-        self.ingest
-            .stdout()
-            .all()
-            .into_iter()
-            .find(|l| l.starts_with("onav-ingest stats:"))
-            .expect("the stats line")
+        self.ingest.first_line("onav-ingest stats:")
     }
 
     /// Nothing bad reached the bus or came out of the law.

@@ -56,24 +56,7 @@ fn run_trial_with_peer(
     let cfg = dir.path().join("stack.toml");
     std::fs::write(&cfg, text).expect("write config");
     let trials = dir.path().join("trials");
-    let mut stack = Process::spawn(
-        &Spec::new("onav", bin("onav"))
-            .args([
-                "run",
-                cfg.to_str().expect("utf8"),
-                "--duration",
-                "20",
-                "--out",
-            ])
-            .arg(&trials)
-            .env("ONAV_IOX_PREFIX", prefix.as_str())
-            .stdout(Output::Null),
-    )
-    .expect("start onav");
-    let status = stack
-        .wait_exit(Duration::from_secs(120))
-        .unwrap_or_else(|e| panic!("{e}"));
-    assert!(status.success(), "onav run: {status}");
+    onav_run(&cfg, &trials, &prefix, Duration::from_secs(120));
 
     // Close the peer's stdin: it says exit; everything it received is in its output by then.
     peer.close_stdin();

@@ -5,7 +5,6 @@
 mod common;
 
 use common::*;
-use onav_proc::{Output, Process, Spec};
 use serde_json::Value;
 use std::time::Duration;
 
@@ -25,25 +24,7 @@ fn onav_run_records_a_head_on_trial_in_which_the_robot_reaches_its_goal() {
     let out = dir.path().join("trials");
     // The shipped sim config, on a port of this test's own.
     let cfg = sim_stack(dir.path(), "sim.toml", free_udp_port(), &[]);
-    let mut onav = Process::spawn(
-        &Spec::new("onav", bin("onav"))
-            .args([
-                "run",
-                cfg.to_str().expect("utf8"),
-                "--duration",
-                "20",
-                "--out",
-            ])
-            .arg(&out)
-            .env("ONAV_IOX_PREFIX", prefix.as_str())
-            .stdout(Output::keep()),
-    )
-    .expect("start onav");
-    let status = onav
-        .wait_exit(Duration::from_secs(90))
-        .unwrap_or_else(|e| panic!("{e}"));
-    let log = onav.stdout().text();
-    assert!(status.success(), "onav run failed: {status}\n{log}");
+    let log = onav_run(&cfg, &out, &prefix, Duration::from_secs(90)).stdout;
 
     let files = mcaps_in(&out);
     assert_eq!(files.len(), 1, "one MCAP for the trial: {files:?}\n{log}");

@@ -107,25 +107,9 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
         "logger: {logger_status}\n{}",
         logger.stderr().text()
     );
-    let stats = ingest
-        .stdout()
-        .all()
-        .into_iter()
-        .find(|l| l.starts_with("onav-ingest stats:"))
-        .expect("ingest stats");
-    let counts: Vec<String> = logger
-        .stdout()
-        .all()
-        .into_iter()
-        .filter(|l| l.starts_with("COUNTS "))
-        .collect();
-    let count = |topic: &str, key: &str| {
-        counts
-            .iter()
-            .find(|l| l.split_whitespace().nth(1) == Some(topic))
-            .and_then(|l| field(l, key))
-            .unwrap_or_else(|| panic!("no {key} for {topic}: {counts:?}"))
-    };
+    let stats = ingest.first_line("onav-ingest stats:");
+    let counts = Counts::of(&logger);
+    let count = |topic: &str, key: &str| counts.get(topic, key);
     let queue_warnings: Vec<String> = logger
         .stderr()
         .all()

@@ -76,27 +76,17 @@ impl Lines {
         self.lock().closed
     }
 
-    /// The first kept line at index `from` or later that satisfies `pred`, with its index,
-    /// waiting up to `timeout` for it; `None` when it did not come in time or the stream ended
-    /// without it.
-    pub fn wait_for(
+    /// Waits until `look` finds something in the state (returned) or `deadline` passes
+    /// (`None`); `look` sees the state at once and after every change.
+    fn wait_until<R>(
         &self,
-        from: usize,
-        timeout: Duration,
-        mut pred: impl FnMut(&str) -> bool,
-    ) -> Option<(usize, String)> {
-        let deadline = Instant::now() + timeout;
-        let mut next = from;
+        deadline: Instant,
+        mut look: impl FnMut(&State) -> Option<R>,
+    ) -> Option<R> {
         let mut state = self.lock();
         loop {
-            while next < state.kept.len() {
-                if pred(&state.kept[next]) {
-                    return Some((next, state.kept[next].clone()));
-                }
-                next += 1;
-            }
-            if state.closed {
-                return None;
+            if let Some(found) = look(&state) {
+                return Some(found);
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -108,6 +98,28 @@ impl Lines {
                 .unwrap_or_else(PoisonError::into_inner)
                 .0;
         }
+    }
+
+    /// The first kept line at index `from` or later that satisfies `pred`, with its index,
+    /// waiting up to `timeout` for it; `None` when it did not come in time or the stream ended
+    /// without it.
+    pub fn wait_for(
+        &self,
+        from: usize,
+        timeout: Duration,
+        mut pred: impl FnMut(&str) -> bool,
+    ) -> Option<(usize, String)> {
+        let mut next = from;
+        let found = self.wait_until(Instant::now() + timeout, |state| {
+            while next < state.kept.len() {
+                if pred(&state.kept[next]) {
+                    return Some(Some((next, state.kept[next].clone())));
+                }
+                next += 1;
+            }
+            state.closed.then_some(None)
+        });
+        found.flatten()
     }
 
     /// The next kept line after `*cursor` that satisfies `pred` (lines before it are passed
@@ -125,42 +137,20 @@ impl Lines {
 
     /// Waits up to `timeout` for the end of the stream; whether it came.
     pub fn wait_closed(&self, timeout: Duration) -> bool {
-        let deadline = Instant::now() + timeout;
-        let mut state = self.lock();
-        while !state.closed {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return false;
-            }
-            state = self
-                .changed
-                .wait_timeout(state, left)
-                .unwrap_or_else(PoisonError::into_inner)
-                .0;
-        }
-        true
+        self.wait_until(Instant::now() + timeout, |state| state.closed.then_some(()))
+            .is_some()
     }
 
     /// Waits until READY was seen, the stream ended, or `deadline`.
     pub(crate) fn wait_ready_until(&self, deadline: Instant) -> ReadyWait {
-        let mut state = self.lock();
-        loop {
+        self.wait_until(deadline, |state| {
             if state.ready {
-                return ReadyWait::Ready;
+                Some(ReadyWait::Ready)
+            } else {
+                state.closed.then_some(ReadyWait::Closed)
             }
-            if state.closed {
-                return ReadyWait::Closed;
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return ReadyWait::TimedOut;
-            }
-            state = self
-                .changed
-                .wait_timeout(state, left)
-                .unwrap_or_else(PoisonError::into_inner)
-                .0;
-        }
+        })
+        .unwrap_or(ReadyWait::TimedOut)
     }
 
     fn push(&self, line: String, is_ready: bool) {

@@ -92,21 +92,79 @@ pub fn python() -> PathBuf {
     }
 }
 
-/// Decodes every channel of an MCAP with Python `mcap` + `mcap-ros2-support` (no code of ours) and
-/// returns the JSON report of tests/py/read_mcap.py.
-pub fn read_mcap_with_python(path: &Path, args: &[&str]) -> serde_json::Value {
+/// Runs one of tests/py's scripts (`script`, with `args`) with [`python`] and returns the JSON
+/// it prints.
+pub fn python_json(script: &str, args: &[&std::ffi::OsStr]) -> serde_json::Value {
     let out = std::process::Command::new(python())
-        .arg(root().join("tests/py/read_mcap.py"))
-        .arg(path)
+        .arg(root().join("tests/py").join(script))
         .args(args)
         .output()
         .expect("run the Python MCAP reader (make the venv with scripts/test.sh)");
     assert!(
         out.status.success(),
-        "python reader failed: {}",
+        "{script} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("reader JSON")
+    serde_json::from_slice(&out.stdout).expect("the script's JSON")
+}
+
+/// Decodes every channel of an MCAP with Python `mcap` + `mcap-ros2-support` (no code of ours) and
+/// returns the JSON report of tests/py/read_mcap.py.
+pub fn read_mcap_with_python(path: &Path, args: &[&str]) -> serde_json::Value {
+    let mut all = vec![path.as_os_str()];
+    all.extend(args.iter().map(std::ffi::OsStr::new));
+    python_json("read_mcap.py", &all)
+}
+
+/// How a bounded run of a binary ended, with everything it printed.
+pub struct Ran {
+    /// Its exit status.
+    pub status: std::process::ExitStatus,
+    /// Its stdout (each line ended by a newline).
+    pub stdout: String,
+    /// Its stderr.
+    pub stderr: String,
+}
+
+/// Runs `program` with `args` and `env` to its end, bounded by `limit` (killed, and a failed
+/// test, past that).
+pub fn run_bounded(program: &Path, args: &[&str], env: &[(&str, &str)], limit: Duration) -> Ran {
+    let mut spec = Spec::new("run", program)
+        .args(args)
+        .stdout(Output::keep())
+        .stderr(Output::keep());
+    for (k, v) in env {
+        spec = spec.env(k, v);
+    }
+    let mut p = Process::spawn(&spec).unwrap_or_else(|e| panic!("{e}"));
+    let status = p
+        .wait_exit(limit)
+        .unwrap_or_else(|e| panic!("{} {args:?}: {e}\n{}", program.display(), p.stderr().text()));
+    Ran {
+        status,
+        stdout: p.stdout().all().iter().map(|l| format!("{l}\n")).collect(),
+        stderr: p.stderr().text(),
+    }
+}
+
+/// `onav run CONFIG --duration 20 --out OUT` under `prefix`, bounded by `limit`; fails the test
+/// when it does not succeed.
+pub fn onav_run(config: &Path, out: &Path, prefix: &Prefix, limit: Duration) -> Ran {
+    let (config, out) = (config.to_string_lossy(), out.to_string_lossy());
+    let ran = run_bounded(
+        &bin("onav"),
+        &["run", &config, "--duration", "20", "--out", &out],
+        &[("ONAV_IOX_PREFIX", prefix.as_str())],
+        limit,
+    );
+    assert!(
+        ran.status.success(),
+        "onav run failed: {}\n{}{}",
+        ran.status,
+        ran.stdout,
+        ran.stderr
+    );
+    ran
 }
 
 /// The MCAP files in a folder.

@@ -109,6 +109,22 @@ impl Proc {
         self.stderr().wait_for(0, limit, pred).map(|(_, l)| l)
     }
 
+    /// The first stdout line so far that starts with `start` (a failed test when there is
+    /// none).
+    pub fn first_line(&self, start: &str) -> String {
+        self.stdout()
+            .all()
+            .into_iter()
+            .find(|l| l.starts_with(start))
+            .unwrap_or_else(|| {
+                panic!(
+                    "{}: no {start:?} line: {:?}",
+                    self.name,
+                    self.stdout().all()
+                )
+            })
+    }
+
     /// Its exit status, if it has exited.
     pub fn try_wait(&mut self) -> Option<ExitStatus> {
         self.process.try_wait().unwrap_or_else(|e| panic!("{e}"))
@@ -179,6 +195,32 @@ impl Drop for Proc {
         if std::thread::panicking() && !self.echo {
             eprintln!("--- {} stderr ---\n{}", self.name, self.stderr().text());
         }
+    }
+}
+
+/// The logger's `COUNTS <topic> written=N drops=N restarts=N lost=N` lines so far.
+pub struct Counts(pub Vec<String>);
+
+impl Counts {
+    /// The COUNTS lines `logger` printed.
+    pub fn of(logger: &Proc) -> Counts {
+        Counts(
+            logger
+                .stdout()
+                .all()
+                .into_iter()
+                .filter(|l| l.starts_with("COUNTS "))
+                .collect(),
+        )
+    }
+
+    /// The value of `key` for `topic` (a failed test when there is none).
+    pub fn get(&self, topic: &str, key: &str) -> u64 {
+        self.0
+            .iter()
+            .find(|l| l.split_whitespace().nth(1) == Some(topic))
+            .and_then(|l| field(l, key))
+            .unwrap_or_else(|| panic!("no {key} for {topic}: {:?}", self.0))
     }
 }
 
