@@ -58,12 +58,7 @@ impl Bench {
         let loop_cfg = write_file(dir, "loop.toml", &loop_toml(100.0, ""));
         let mut probe = Probe::open(prefix.as_str());
         let publisher = probe.bus.mocap_publisher().expect("publisher");
-        let onav_loop = Proc::spawn(
-            "loop",
-            &bin("onav-loop"),
-            &["--config", &loop_cfg],
-            prefix.as_str(),
-        );
+        let onav_loop = start_loop(&loop_cfg, prefix.as_str());
         probe.connect();
         Bench {
             probe,
@@ -83,14 +78,7 @@ impl Bench {
             self.next_frame += 1;
             self.publisher.publish(&mut frame).expect("publish");
             next += 10_000_000;
-            while monotonic_now() < next {
-                self.probe.pump();
-                let left = next.saturating_sub(monotonic_now());
-                self.probe
-                    .cmd
-                    .wait(Duration::from_nanos(left))
-                    .expect("wait");
-            }
+            self.probe.pump_until_ns(next);
         }
         self.probe.pump();
     }

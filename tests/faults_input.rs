@@ -149,12 +149,7 @@ impl Drill {
         );
         let mut probe = Probe::open(prefix.as_str());
         probe.keep_frames = true;
-        let onav_loop = Proc::spawn(
-            "loop",
-            &bin("onav-loop"),
-            &["--config", &loop_cfg],
-            prefix.as_str(),
-        );
+        let onav_loop = start_loop(&loop_cfg, prefix.as_str());
         probe.connect();
         let ingest = Proc::spawn(
             "ingest",
@@ -181,14 +176,7 @@ impl Drill {
         for d in datagrams {
             vicon.send_raw(&d);
             next += PERIOD_NS;
-            while monotonic_now() < next {
-                self.probe.pump();
-                let left = next.saturating_sub(monotonic_now());
-                self.probe
-                    .cmd
-                    .wait(Duration::from_nanos(left))
-                    .expect("wait");
-            }
+            self.probe.pump_until_ns(next);
         }
         self.probe.pump();
     }

@@ -54,12 +54,7 @@ fn kill_9_ingest_twenty_times_fails_safe_each_time_and_resumes_after_each_restar
         ],
         prefix.as_str(),
     );
-    let mut onav_loop = Proc::spawn(
-        "loop",
-        &bin("onav-loop"),
-        &["--config", &loop_cfg],
-        prefix.as_str(),
-    );
+    let mut onav_loop = start_loop(&loop_cfg, prefix.as_str());
     probe.connect();
     let ingest_args = ["--config", ingest_cfg.as_str()];
     let mut ingest = Proc::spawn("ingest", &bin("onav-ingest"), &ingest_args, prefix.as_str());
@@ -439,12 +434,7 @@ fn kill_9_loop_stops_the_sim_jackal_within_its_command_timeout_and_a_new_loop_dr
         prefix.as_str(),
     );
     probe.connect();
-    let mut onav_loop = Proc::spawn(
-        "loop",
-        &bin("onav-loop"),
-        &["--config", &loop_cfg],
-        prefix.as_str(),
-    );
+    let mut onav_loop = start_loop(&loop_cfg, prefix.as_str());
     probe.connect();
 
     let robot_x = |f: &onav_bus::MocapFrame| f.body_by_name("jackal").map(|b| b.pos[0]);
@@ -522,12 +512,7 @@ fn kill_9_loop_stops_the_sim_jackal_within_its_command_timeout_and_a_new_loop_dr
     );
 
     // A new loop opens the services over the dead one's and drives the robot again.
-    let onav_loop = Proc::spawn(
-        "loop",
-        &bin("onav-loop"),
-        &["--config", &loop_cfg],
-        prefix.as_str(),
-    );
+    let onav_loop = start_loop(&loop_cfg, prefix.as_str());
     probe.connect();
     probe
         .cmd_until(WAIT, |c| mode(c) == DriveMode::Run && c.v > 0.0)
@@ -605,12 +590,7 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
         &["--config", &drive_cfg],
         prefix.as_str(),
     );
-    let mut onav_loop = Proc::spawn(
-        "loop",
-        &bin("onav-loop"),
-        &["--config", &loop_cfg],
-        prefix.as_str(),
-    );
+    let mut onav_loop = start_loop(&loop_cfg, prefix.as_str());
     probe.connect();
 
     let twist = |line: &str| -> Option<PeerTwist> {
@@ -668,12 +648,7 @@ fn kill_9_loop_the_ros2_drive_sends_zero_then_silence_and_streams_again_for_a_ne
         "zero came {zero_s:.3} s after the loop's last command (timeout {DRIVE_TIMEOUT_S} s)"
     );
     // A new loop: the drive streams its commands again.
-    let onav_loop = Proc::spawn(
-        "loop",
-        &bin("onav-loop"),
-        &["--config", &loop_cfg],
-        prefix.as_str(),
-    );
+    let onav_loop = start_loop(&loop_cfg, prefix.as_str());
     driving(&mut peer);
     // The drive says what happened (a warning), and nothing else went wrong.
     let (loss, other): (Vec<String>, Vec<String>) = drive

@@ -60,12 +60,7 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
         &["--out", &out.to_string_lossy(), "--name", "load"],
         prefix.as_str(),
     );
-    let mut onav_loop = Proc::spawn(
-        "loop",
-        &bin("onav-loop"),
-        &["--config", &loop_cfg],
-        prefix.as_str(),
-    );
+    let mut onav_loop = start_loop(&loop_cfg, prefix.as_str());
     let mut ingest = Proc::spawn(
         "ingest",
         &bin("onav-ingest"),

@@ -22,12 +22,7 @@ const WAIT: Duration = Duration::from_secs(10);
 /// Starts `onav-loop` on `config` (written into `dir`) under `prefix`, READY awaited.
 fn start_loop(prefix: &Prefix, dir: &tempfile::TempDir, config: &str) -> Proc {
     let path = write_file(dir.path(), "loop.toml", config);
-    Proc::spawn(
-        "loop",
-        &bin("onav-loop"),
-        &["--config", &path],
-        prefix.as_str(),
-    )
+    support::start_loop(&path, prefix.as_str())
 }
 
 fn frame(n: u64, robot_tracked: bool) -> MocapFrame {

@@ -224,6 +224,11 @@ impl Counts {
     }
 }
 
+/// `onav-loop --config CONFIG` under `prefix`, READY awaited.
+pub fn start_loop(config: &str, prefix: &str) -> Proc {
+    Proc::spawn("loop", &bin("onav-loop"), &["--config", config], prefix)
+}
+
 /// A running `onav-ingest` (its log at `info`), READY awaited.
 pub struct Ingest(pub Proc);
 
@@ -529,6 +534,15 @@ impl Probe {
             }
         }
         new
+    }
+
+    /// Takes what comes in (woken by the commands) until CLOCK_MONOTONIC reaches `until_ns`.
+    pub fn pump_until_ns(&mut self, until_ns: u64) {
+        while monotonic_ns() < until_ns {
+            self.pump();
+            let left = until_ns.saturating_sub(monotonic_ns());
+            self.cmd.wait(Duration::from_nanos(left)).expect("wait");
+        }
     }
 
     /// Pumps until a new command matches `pred` (or `limit` passes: `None`).
