@@ -7,7 +7,6 @@ mod common;
 mod drive_support;
 use drive_support as support;
 
-use std::process::Command;
 use std::time::Duration;
 
 use onav_bus::{Origin, TrialEventKind};
@@ -17,17 +16,14 @@ fn refused(table: &str) -> (Option<i32>, String, String) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("drive.toml");
     std::fs::write(&path, table).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-drive"))
-        .arg("--config")
-        .arg(&path)
-        .env(onav_bus::PREFIX_ENV, prefix("refused").as_str())
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let prefix = prefix("refused");
+    let out = common::run_bounded(
+        &common::bin("onav-drive"),
+        &["--config", path.to_str().unwrap()],
+        &[(onav_bus::PREFIX_ENV, prefix.as_str())],
+        WAIT,
+    );
+    (out.status.code(), out.stdout, out.stderr)
 }
 
 #[test]

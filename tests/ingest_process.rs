@@ -3,7 +3,6 @@
 #![allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
 
 use std::net::{SocketAddr, UdpSocket};
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::{free_udp_port, Prefix};
@@ -162,16 +161,16 @@ fn a_bad_config_is_refused_naming_the_field() {
     let dir = tempfile::tempdir().expect("tempdir");
     let config = dir.path().join("bad.toml");
     std::fs::write(&config, "[ingest]\nbodies = [\"jackal\", \"jackal\"]\n").expect("write");
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-ingest"))
-        .arg("--config")
-        .arg(&config)
-        .env(PREFIX_ENV, Prefix::unique("badcfg").as_str())
-        .output()
-        .expect("run onav-ingest");
+    let prefix = Prefix::unique("badcfg");
+    let out = common::run_bounded(
+        &common::bin("onav-ingest"),
+        &["--config", config.to_str().unwrap()],
+        &[(PREFIX_ENV, prefix.as_str())],
+        FRAME_WAIT,
+    );
     assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("bodies[1]"), "{stderr}");
-    assert!(!String::from_utf8_lossy(&out.stdout).contains("READY"));
+    assert!(out.stderr.contains("bodies[1]"), "{}", out.stderr);
+    assert!(!out.stdout.contains("READY"));
 }
 
 #[test]

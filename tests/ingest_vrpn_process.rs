@@ -393,16 +393,20 @@ fn a_bad_vrpn_config_is_refused_naming_the_field() {
         .unwrap()
         .replace("body = \"h1\"", "body = \"h9\"");
     std::fs::write(&path, text).unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_onav-ingest"))
-        .arg("--config")
-        .arg(&path)
-        .env(onav_bus::ipc::PREFIX_ENV, Prefix::unique("badcfg").as_str())
-        .output()
-        .unwrap();
+    let prefix = Prefix::unique("badcfg");
+    let out = common::run_bounded(
+        &common::bin("onav-ingest"),
+        &["--config", path.to_str().unwrap()],
+        &[(onav_bus::ipc::PREFIX_ENV, prefix.as_str())],
+        WAIT,
+    );
     assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("vrpn.sensors[1].body"), "{stderr}");
-    assert!(!String::from_utf8_lossy(&out.stdout).contains("READY"));
+    assert!(
+        out.stderr.contains("vrpn.sensors[1].body"),
+        "{}",
+        out.stderr
+    );
+    assert!(!out.stdout.contains("READY"));
 }
 
 /// Checks the helpers' wire format is the protocol's (a guard on the test server itself).

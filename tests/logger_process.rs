@@ -14,7 +14,6 @@ use logger_common::*;
 use onav_bus::ipc::Bus;
 use onav_bus::{monotonic_ns, Origin, TrialEvent, TrialEventKind};
 use std::path::PathBuf;
-use std::process::Command;
 use std::time::{Duration, Instant};
 use support::Proc;
 
@@ -196,18 +195,20 @@ fn after_kill_9_the_flushed_chunks_stream_out_and_recover_into_a_finished_copy()
     assert_eq!(py["channels"]["/onav/control/state"]["seq_gaps"], 0);
 
     // The logger rewrites a finished copy that the seeking reader accepts.
-    let out = Command::new(bin("onav-logger"))
-        .args(["--out", dir.path().to_str().unwrap(), "--recover"])
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::run_bounded(
+        &bin("onav-logger"),
+        &[
+            "--out",
+            dir.path().to_str().unwrap(),
+            "--recover",
+            file.to_str().unwrap(),
+        ],
+        &[],
+        WAIT,
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout
+    assert!(out.status.success(), "{}", out.stderr);
+    let line = out
+        .stdout
         .lines()
         .find(|l| l.starts_with("RECOVERED "))
         .unwrap();

@@ -5,7 +5,6 @@
 mod common;
 mod support;
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::{bin, stack_lock, Prefix};
@@ -246,16 +245,15 @@ fn a_bad_config_is_refused_naming_the_field() {
         "bad.toml",
         "rate_hz = 5000.0\nrobot = \"jackal\"\ngoal = [1.0, 0.0]\n",
     );
-    let out = Command::new(bin("onav-loop"))
-        .arg("--config")
-        .arg(&path)
-        .env(PREFIX_ENV, prefix.as_str())
-        .output()
-        .unwrap();
+    let out = common::run_bounded(
+        &bin("onav-loop"),
+        &["--config", &path],
+        &[(PREFIX_ENV, prefix.as_str())],
+        WAIT,
+    );
     assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("rate_hz"), "{stderr}");
-    assert!(!String::from_utf8_lossy(&out.stdout).contains("READY"));
+    assert!(out.stderr.contains("rate_hz"), "{}", out.stderr);
+    assert!(!out.stdout.contains("READY"));
 }
 
 #[test]
