@@ -3,10 +3,10 @@
 //! network namespace, so even a drive that wrongly got as far as DDS stays on loopback.
 #![allow(clippy::unwrap_used)]
 
+mod common;
 mod drive_support;
 use drive_support as support;
 
-use std::process::Command;
 use std::time::Duration;
 
 use onav_bus::{Origin, TrialEventKind};
@@ -16,17 +16,14 @@ fn refused(table: &str) -> (Option<i32>, String, String) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("drive.toml");
     std::fs::write(&path, table).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_onav-drive"))
-        .arg("--config")
-        .arg(&path)
-        .env(onav_bus::PREFIX_ENV, prefix("refused"))
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let prefix = prefix("refused");
+    let out = common::run_bounded(
+        &common::bin("onav-drive"),
+        &["--config", path.to_str().unwrap()],
+        &[(onav_bus::PREFIX_ENV, prefix.as_str())],
+        WAIT,
+    );
+    (out.status.code(), out.stdout, out.stderr)
 }
 
 #[test]
@@ -72,7 +69,7 @@ fn it_runs_from_the_sim_ros2_stack_config_and_says_so_on_the_bus() {
         return;
     }
     let prefix = prefix("stack");
-    let bus = onav_bus::ipc::Bus::open_with_prefix("drive-test-events", &prefix).unwrap();
+    let bus = onav_bus::ipc::Bus::open_with_prefix("drive-test-events", prefix.as_str()).unwrap();
     let mut events = bus.events_subscriber().unwrap();
     let stack = std::fs::read_to_string(workspace().join("configs/sim-ros2.toml")).unwrap();
     let drive = DriveProcess::start(&prefix, &stack);

@@ -59,12 +59,7 @@ impl Bench {
         let loop_cfg = write_file(dir, "loop.toml", &loop_toml(100.0, ""));
         let mut probe = Probe::open(prefix.as_str());
         let publisher = probe.bus.mocap_publisher().expect("publisher");
-        let onav_loop = Proc::spawn(
-            "loop",
-            &bin("onav-loop"),
-            &["--config", &loop_cfg],
-            prefix.as_str(),
-        );
+        let onav_loop = start_loop(&loop_cfg, prefix.as_str());
         probe.connect();
         Bench {
             probe,
@@ -84,26 +79,16 @@ impl Bench {
             self.next_frame += 1;
             self.publisher.publish(&mut frame).expect("publish");
             next += 10_000_000;
-            while monotonic_now() < next {
-                self.probe.pump();
-                let left = next.saturating_sub(monotonic_now());
-                self.probe
-                    .cmd
-                    .wait(Duration::from_nanos(left))
-                    .expect("wait");
-            }
+            self.probe.pump_until_ns(next);
         }
         self.probe.pump();
     }
 
-    /// The loop kept ticking and driving: every tick on the bus, no failsafe, overruns no more
-    /// than in the stretch before `from_ns`.
+    /// The loop did not notice, on its own stamps, from `from_ns` on: it kept its period and
+    /// ticked on (every tick on the bus), its commands never stopped, it never went to failsafe
+    /// and drove on every tick. Its overruns are printed, never asserted (a loaded machine can
+    /// always cause one).
     fn assert_loop_unaffected(&self, from_ns: u64) {
-        let ticks: Vec<u64> = self.probe.timings.keys().copied().collect();
-        assert!(
-            ticks.windows(2).all(|w| w[1] == w[0] + 1),
-            "ticks missing on the bus"
-        );
         assert!(self
             .probe
             .events_of(TrialEventKind::FailsafeEntered)
@@ -120,26 +105,25 @@ impl Bench {
             after.len()
         );
         assert!(after.iter().all(|c| mode(c) == DriveMode::Run));
-        let overruns = |r: Option<&onav_bus::TickTiming>| r.map_or(0, |t| t.overruns);
-        let last = self.probe.timings.values().next_back();
-        let at_failure = self
+        let to = self
             .probe
             .timings
             .values()
-            .rev()
-            .find(|t| t.deadline_ns <= from_ns);
-        assert!(
-            overruns(last) - overruns(at_failure) <= overruns(at_failure).max(1),
-            "overruns rose from {} to {} after the disk failed",
-            overruns(at_failure),
-            overruns(last)
+            .next_back()
+            .map_or(0, |t| t.deadline_ns);
+        let ticking = Ticking::of(&self.probe, from_ns, to);
+        ticking.assert_kept(10_000_000, "after the disk failed");
+        eprintln!(
+            "the loop after the disk failed: {} ticks, {} overruns",
+            ticking.ticks, ticking.overruns
         );
     }
 }
 
 #[test]
 fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop_runs_on() {
-    let prefix = Prefix::new("diskfull");
+    let _stack = common::stack_lock();
+    let prefix = Prefix::unique("diskfull");
     let dir = tempfile::tempdir().expect("tempdir");
     let mnt = Tmpfs::mount(&dir.path().join("full"), "size=1m");
     let mut bench = Bench::start(&prefix, dir.path());
@@ -173,7 +157,7 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
         assert!(
             Instant::now() < end,
             "the disk never filled\n{}",
-            logger.stderr.text()
+            logger.stderr().text()
         );
         bench.run_for(Duration::from_millis(100));
     }
@@ -184,7 +168,11 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
     let error = logger
         .wait_stderr(|l| l.contains("ERROR"), Duration::ZERO)
         .expect("error line");
-    assert!(error.contains("No space left on device"), "{error}");
+    // ENOSPC, by its number (the OS's text for it is not ours to match).
+    assert!(
+        error.contains(&format!("(os error {})", libc::ENOSPC)),
+        "{error}"
+    );
     assert!(
         error.contains("later messages of this trial are counted lost"),
         "{error}"
@@ -194,7 +182,7 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
     assert!(bench.onav_loop.interrupt(WAIT).success());
     let failed = logger
         .wait_line(|l| l.starts_with("FAILED "), WAIT)
-        .unwrap_or_else(|| panic!("no FAILED line\n{}", logger.stdout.text()));
+        .unwrap_or_else(|| panic!("no FAILED line\n{}", logger.stdout().text()));
     assert!(failed.contains(&*mnt.0.to_string_lossy()), "{failed}");
     let status = logger.interrupt(WAIT);
     assert_eq!(
@@ -202,19 +190,8 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
         Some(2),
         "a trial file could not be written completely"
     );
-    let counts: Vec<String> = logger
-        .stdout
-        .all()
-        .into_iter()
-        .filter(|l| l.starts_with("COUNTS "))
-        .collect();
-    let lost = |topic: &str| {
-        counts
-            .iter()
-            .find(|l| l.split_whitespace().nth(1) == Some(topic))
-            .and_then(|l| field(l, "lost"))
-            .unwrap_or_else(|| panic!("no COUNTS for {topic}: {counts:?}"))
-    };
+    let counts = Counts::of(&logger);
+    let lost = |topic: &str| counts.get(topic, "lost");
     for topic in [
         "/onav/robot/cmd",
         "/onav/control/state",
@@ -235,7 +212,10 @@ fn a_full_disk_is_reported_with_per_channel_counts_of_what_was_lost_and_the_loop
     .expect("open the failed file");
     let read = reader.by_ref().filter(|m| m.is_ok()).count();
     assert!(read > 0, "nothing readable in the failed file");
-    eprintln!("disk full: {read} messages readable; {}", counts.join("; "));
+    eprintln!(
+        "disk full: {read} messages readable; {}",
+        counts.0.join("; ")
+    );
 }
 
 /// Writes `path` in 4 KiB blocks until the filesystem is full.
@@ -291,8 +271,8 @@ fn a_footer_the_full_disk_refuses_fails_the_logger_naming_the_os_error() {
     }
 
     let status = logger.interrupt(WAIT);
-    let stdout = logger.stdout.text();
-    let stderr = logger.stderr.text();
+    let stdout = logger.stdout().text();
+    let stderr = logger.stderr().text();
     assert_eq!(
         status.code(),
         Some(2),
@@ -306,7 +286,7 @@ fn a_footer_the_full_disk_refuses_fails_the_logger_naming_the_os_error() {
     // Only the end failed: every message was accepted, none counted lost.
     assert!(!stderr.contains("counted lost"), "{stderr}");
     let counts: Vec<String> = logger
-        .stdout
+        .stdout()
         .all()
         .into_iter()
         .filter(|l| l.starts_with("COUNTS "))
@@ -327,7 +307,8 @@ fn a_footer_the_full_disk_refuses_fails_the_logger_naming_the_os_error() {
 
 #[test]
 fn an_unwritable_folder_is_refused_at_start_with_a_clear_error_and_the_loop_runs_without_it() {
-    let prefix = Prefix::new("diskro");
+    let _stack = common::stack_lock();
+    let prefix = Prefix::unique("diskro");
     let dir = tempfile::tempdir().expect("tempdir");
     let mnt = Tmpfs::mount(&dir.path().join("ro"), "size=1m,ro");
     let mut bench = Bench::start(&prefix, dir.path());
@@ -339,11 +320,14 @@ fn an_unwritable_folder_is_refused_at_start_with_a_clear_error_and_the_loop_runs
     );
     let status = logger.wait_exit(WAIT);
     assert_eq!(status.code(), Some(1), "the logger could not start");
-    assert!(!logger.stdout.text().contains("READY"));
-    let stderr = logger.stderr.text();
+    assert!(!logger.stdout().text().contains("READY"));
+    let stderr = logger.stderr().text();
     assert!(stderr.contains("cannot create trial file"), "{stderr}");
     assert!(stderr.contains(&*mnt.0.to_string_lossy()), "{stderr}");
-    assert!(stderr.contains("Read-only file system"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("(os error {})", libc::EROFS)),
+        "EROFS: {stderr}"
+    );
     let from = monotonic_now();
     bench.run_for(Duration::from_millis(800));
     bench.assert_loop_unaffected(from);

@@ -56,8 +56,9 @@
 //! use std::time::Duration;
 //!
 //! // In-process (nothing in /dev/shm); `Bus::open_with_prefix` is the same across processes.
-//! let prefix = format!("onav_doc_{}_", std::process::id());
-//! let bus = Bus::open_local("doc", &prefix)?;
+//! // A prefix of this example's own (never the default `onav_`).
+//! let prefix = onav_bus::prefix::OwnedPrefix::unique("ipcdoc");
+//! let bus = Bus::open_local("doc", prefix.as_str())?;
 //! let mut publisher = bus.cmd_publisher()?;
 //! let mut subscriber = bus.cmd_subscriber()?;
 //! let mut command = DriveCommand::default();

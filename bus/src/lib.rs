@@ -18,6 +18,7 @@
 
 pub mod ipc;
 pub mod payload;
+pub mod prefix;
 
 pub use ipc::{
     Bus, BusError, IpcService, LocalService, Payload, Publisher, Subscriber, PREFIX_ENV,

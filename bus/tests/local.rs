@@ -273,7 +273,7 @@ fn wait_wakes_on_publish_and_times_out_when_nothing_comes() {
 
     // A publisher in another thread (its own node) publishes once the waiter is asleep.
     let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
-    let thread_prefix = prefix.clone();
+    let thread_prefix = prefix.as_str().to_owned();
     let publisher_thread = std::thread::spawn(move || {
         let bus = open("publisher", &thread_prefix).unwrap();
         let mut publisher = bus.mocap_publisher().unwrap();

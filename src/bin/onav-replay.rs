@@ -14,9 +14,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use onav_bus::ipc::Bus;
 use onav_bus::monotonic_ns;
 use onav_logger::read::channel_counts;
-use onav_replay::bench::{
-    remove_prefix_files, run_bench, summary_table, write_outputs, BenchOptions,
-};
+use onav_replay::bench::{run_bench, summary_table, write_outputs, BenchOptions};
 use onav_replay::play::{play, PlayOptions, Progress};
 use onav_replay::resim::{resim, Verdict};
 use onav_replay::source::{open_source, survey, SourceKind};
@@ -255,10 +253,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let stop = stop_flag()?;
             let (frames, _) = survey(&options.trial, 100.0)?;
             let progress = bar(frames, "frames");
+            // The files of the bench's own iceoryx2 prefix are gone when it returns.
             let run = run_bench(&options, &stop, |p| show(&progress, p))?;
-            if let Some(prefix) = &run.own_prefix {
-                remove_prefix_files(prefix);
-            }
             progress.finish_and_clear();
             write_outputs(&run, &options.out)?;
             println!("{}", run.recovery_line);

@@ -1,19 +1,13 @@
 //! What the bus tests share: a unique prefix per test, a frame, the bounded wait.
 #![allow(dead_code)] // Each test file uses its own part.
 
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use onav_bus::{Body, MocapFrame};
 
 /// A prefix no other test (or run) uses.
-pub fn unique_prefix() -> String {
-    static COUNTER: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "onavt_{}_{}_",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
+pub fn unique_prefix() -> onav_bus::prefix::OwnedPrefix {
+    onav_bus::prefix::OwnedPrefix::unique("bus")
 }
 
 /// The longest any test waits for something that should come at once.
