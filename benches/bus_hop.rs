@@ -1,6 +1,6 @@
 //! Transport cost per message: one hop through `onav_bus::ipc` against a bare iceoryx2 0.10
 //! publish-subscribe of the same payload with the same QoS, measured in the same run
-//! (DESIGN.md section 10: the stack within 1.2x of bare).
+//! (docs/targets.md: the stack within 1.2x of bare).
 //!
 //! Publisher and subscriber live in one thread of one process; one iteration is one message:
 //! loan and write (copy in), send, receive. Each side runs under its own unique iceoryx2 prefix,

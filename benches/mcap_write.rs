@@ -1,6 +1,6 @@
 //! Logger throughput: `onav_logger`'s [`TrialWriter`] against the bare `mcap` 0.26 crate with
 //! the same compression (zstd), chunk size (128 KiB) and compression threads (none), measured
-//! in the same run (DESIGN.md section 10: the logger at least 0.9x bare).
+//! in the same run (docs/targets.md: the logger at least 0.9x bare).
 //!
 //! Workloads (one iteration = one bus message):
 //! - `loop`: DriveCommand and NavState alternating, as the loop publishes at every tick;

@@ -1,4 +1,4 @@
-//! Criterion benchmark of the law's step with 1 and 32 humans (DESIGN.md section 10: under 1 us median at 32).
+//! Criterion benchmark of the law's step with 1 and 32 humans (docs/targets.md: under 1 us median at 32).
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};

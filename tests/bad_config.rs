@@ -1,4 +1,4 @@
-//! Bad configuration is refused at start, naming the field (DESIGN.md section 11): table-driven
+//! Bad configuration is refused at start, naming the field (docs/faults.md): table-driven
 //! over every field with a bound of every config the stack reads, each case run through the real
 //! binary (`onav-loop`, `onav-ingest`, `onav-sim live`, `onav-logger`, `onav run`), which must
 //! exit non-zero, never print READY, and name the field on stderr.

@@ -1,4 +1,4 @@
-//! The logger against a bad disk (DESIGN.md sections 7 and 11): a filesystem that fills up
+//! The logger against a bad disk (docs/logging.md, docs/faults.md): a filesystem that fills up
 //! mid-trial (a 1 MiB tmpfs the test mounts), one that is full when the footer is written, and
 //! a folder it cannot write (a read-only tmpfs).
 //! The logger says so clearly and counts, per channel, what it could not record; the loop does

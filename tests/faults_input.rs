@@ -1,4 +1,4 @@
-//! Bad input (DESIGN.md section 11) at the real `onav-ingest` and `onav-loop` processes, as real
+//! Bad input (docs/faults.md) at the real `onav-ingest` and `onav-loop` processes, as real
 //! Vicon UDP datagrams from the test: a burst of 100,000 malformed datagrams, NaN and infinite
 //! poses, a robot lost for a second, frame numbers going back, frame numbers wrapping, and
 //! datagrams from a host other than the configured source. Each is counted by ingest (its

@@ -1,4 +1,4 @@
-//! Kill drills (DESIGN.md section 11): `kill -9` of ingest, of the logger and of the loop in the
+//! Kill drills (docs/faults.md): `kill -9` of ingest, of the logger and of the loop in the
 //! middle of a trial, on the real processes over real iceoryx2 services and real UDP.
 //!
 //! - ingest, 20 times in a row: the loop fails safe with a zero command within `stale_after` and

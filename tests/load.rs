@@ -1,4 +1,4 @@
-//! The lab's heaviest load (DESIGN.md sections 10 and 11): Vicon UDP at 2 kHz with 32 bodies into
+//! The lab's heaviest load (docs/targets.md, docs/faults.md): Vicon UDP at 2 kHz with 32 bodies into
 //! ingest, the loop at 1 kHz, the logger recording everything, for `ONAV_LOAD_S` seconds (default
 //! 60). The figures come from the trial's own MCAP: the loop's overruns
 //! (TickTiming.overruns), the logger's per-channel drops (COUNTS lines) and what ingest counted.

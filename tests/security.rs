@@ -1,5 +1,5 @@
 //! No process of the stack needs root unless its real-time options ask for it, and a refused
-//! real-time option is reported, not fatal (DESIGN.md sections 4 and 11). Each process here runs
+//! real-time option is reported, not fatal (docs/loop.md, docs/faults.md). Each process here runs
 //! as `nobody` (`setpriv --reuid=65534`), inside a private mount namespace whose
 //! `/tmp/iceoryx2` is a fresh world-writable tmpfs: on a host where root already ran an iceoryx2
 //! process that folder is root's (mode 0750) and another user could not open the bus at all,

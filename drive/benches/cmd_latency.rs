@@ -1,5 +1,5 @@
 //! One command from `onav/robot/cmd` to a DDS reader, and the iceoryx2 hop beside it, measured
-//! side by side in one run (DESIGN.md section 10: the iceoryx2 hop at least 20x faster than a
+//! side by side in one run (docs/targets.md: the iceoryx2 hop at least 20x faster than a
 //! DDS hop on loopback; report both the polled and the woken figures).
 //!
 //! ```text

@@ -9,7 +9,7 @@
 //! - [`dds`]: the DDS writer on `rt/<namespace>/<topic>`.
 //! - [`mod@run`]: the process loop of `onav-drive` ([`run()`]).
 //!
-//! DESIGN.md section 6: the Jackal takes `cmd_vel` through twist_mux, which times out after
+//! docs/drive.md: the Jackal takes `cmd_vel` through twist_mux, which times out after
 //! 0.25-0.5 s, so the drive streams at least `rate_hz` (never below 10 Hz) even when the
 //! command is unchanged; it sends zero then stops on failsafe, on loss of the loop and on
 //! shutdown.

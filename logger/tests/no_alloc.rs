@@ -1,4 +1,4 @@
-//! The write path allocates nothing per message once warmed up (DESIGN.md section 7): CDR is
+//! The write path allocates nothing per message once warmed up (docs/logging.md): CDR is
 //! encoded into a reused buffer. What allocates is the `mcap` crate at chunk boundaries (its
 //! per-chunk message indexes, about 60 allocations per chunk here) and the amortised growth of
 //! the open chunk's indexes; this test keeps one chunk open to see the per-message cost alone.

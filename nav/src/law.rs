@@ -13,7 +13,7 @@
 //! Every transcendental function is the pure-Rust `libm` one, so the same inputs give the same bits on every
 //! machine (glibc's last bits differ between versions and architectures).
 //!
-//! Conventions (DESIGN.md section 3): lab frame x, y in metres, headings counter-clockwise from +x,
+//! Conventions (docs/law.md): lab frame x, y in metres, headings counter-clockwise from +x,
 //! [`wrap`] into (-pi, pi]. eta_h > 0 means the human heads to the robot's right, so the proxy opinion
 //! tan(eta_h) > 0 pushes z > 0 and the robot passes on the left.
 //!

@@ -1,4 +1,4 @@
-//! The failsafe rule of the loop (DESIGN.md section 4), pure: time comes in as ns.
+//! The failsafe rule of the loop (docs/loop.md), pure: time comes in as ns.
 //!
 //! - No fresh frame for `stale_after` (default 50 ms, never less than 3 loop periods), the
 //!   robot body not tracked, or a non-finite robot pose: failsafe (command zero, event logged).

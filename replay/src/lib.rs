@@ -1,5 +1,5 @@
 //! onav replay: logged trials back onto the bus, the loop's timing measured against the bare
-//! timer and `cyclictest`, bit-exact re-simulation, and crash recovery (DESIGN.md section 8).
+//! timer and `cyclictest`, bit-exact re-simulation, and crash recovery (docs/replay.md).
 //! The binary `onav-replay` is a thin shell over these modules.
 //!
 //! - [`loop_config`]: the [`LoopConfig`] a trial ran with, from the stack config attached to

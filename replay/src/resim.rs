@@ -1,5 +1,5 @@
 //! Re-simulation of a logged trial: every tick's command and state recomputed in-process from the
-//! frame the loop used, compared with the log bit for bit (DESIGN.md section 4, determinism).
+//! frame the loop used, compared with the log bit for bit (docs/loop.md, determinism).
 //!
 //! For each tick of the log (a DriveCommand and the NavState of the same `tick`), the frame the
 //! loop used is the logged MocapFrame whose `seq` is the command's `input_seq` (the newest valid
