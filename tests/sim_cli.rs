@@ -4,22 +4,11 @@
 use std::path::Path;
 use std::process::Command;
 
-/// A valid head-on scenario (the bad ones are edits of it).
-const GOOD: &str = r#"name = "t"
-period_s = 0.01
-duration_s = 5
-[robot]
-start = [0.0, 0.0]
-heading_deg = 90
-goal = [0.0, 6.1]
-[nav]
-preset = "deadlock"
-beta_deg = 45
-[[human]]
-start = [0.0, 6.1]
-goal = [0.0, -1.0]
-speed = 1.09
-"#;
+/// The shipped head-on scenario (the bad ones are edits of it).
+fn head_on() -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/head-on.toml");
+    std::fs::read_to_string(path).expect("the shipped head-on scenario")
+}
 
 fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
     let path = dir.join(name);
@@ -97,7 +86,7 @@ fn the_binary_refuses_a_bad_scenario_with_the_field_and_a_failure_code() {
     let path = write(
         dir.path(),
         "bad.toml",
-        &GOOD.replacen("beta_deg = 45", "beta_deg = 0", 1),
+        &head_on().replacen("beta_deg = 45", "beta_deg = 0", 1),
     );
     let out = Command::new(env!("CARGO_BIN_EXE_onav-sim"))
         .args(["trial", path.to_str().expect("utf-8"), "--out"])

@@ -170,7 +170,9 @@ mod tests {
         assert!(logger.restartable);
         assert_eq!(&logger.args[..4], ["--out", "/trials", "--name", "t"]);
         assert_eq!(logger.args[6], "--scenario");
-        assert_eq!(&logger.args[8..], ["--flush-ms", "50"]);
+        assert_eq!(logger.args[8], "--config-table");
+        let logger_table = std::fs::read_to_string(&logger.args[9]).unwrap();
+        assert!(logger_table.contains("flush_ms = 50"), "{logger_table}");
         assert_eq!(specs[1].args[2..], ["--duration", "6"]);
         assert_eq!(specs[4].args[0], "live");
         let loop_table = std::fs::read_to_string(dir.path().join("loop.toml")).unwrap();
@@ -183,7 +185,9 @@ mod tests {
     }
 
     #[test]
-    fn an_unknown_logger_key_is_refused_by_name() {
+    fn the_logger_table_is_handed_over_as_written_for_the_logger_to_judge() {
+        // The logger's own table type refuses an unknown key by name when it starts (see
+        // tests/bad_config.rs); the plan passes the table through unchanged.
         let dir = tempfile::tempdir().unwrap();
         let stack = StackConfig::parse(
             &dir.path().join("stack.toml"),
@@ -196,7 +200,12 @@ mod tests {
             duration: None,
             bin_dir: PathBuf::from("/bin-dir"),
         };
-        let err = plan(&stack, &options).unwrap_err().to_string();
-        assert!(err.starts_with("logger.flush: unknown key"), "{err}");
+        let specs = plan(&stack, &options).unwrap();
+        let table = std::fs::read_to_string(dir.path().join("logger.toml")).unwrap();
+        assert_eq!(table.trim(), "flush = 50");
+        assert_eq!(
+            specs[0].args.last().map(String::as_str),
+            dir.path().join("logger.toml").to_str()
+        );
     }
 }
