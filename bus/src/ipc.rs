@@ -855,9 +855,14 @@ impl<T: Payload, S: Service> Subscriber<T, S> {
             if now >= deadline {
                 return Ok(false);
             }
+            // Whole microseconds, rounded up: iceoryx2 0.10 hands the timeout to SO_RCVTIMEO
+            // as a timeval, where less than 1 us truncates to 0, which means "no timeout": a
+            // wait with under 1 us left would sleep until the next sample, forever if none
+            // comes.
+            let left_us = (deadline - now).div_ceil(1_000);
             match self
                 .listener
-                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+                .timed_wait(|_| {}, Duration::from_micros(left_us))
             {
                 Ok(_) => {}
                 Err(ListenerWaitError::InterruptSignal) => return self.has_samples(),

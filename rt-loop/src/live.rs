@@ -26,6 +26,22 @@
 //! In frame-triggered mode the loop sleeps on the mocap service's event (the subscriber's
 //! listener, [`onav_bus::Subscriber::wait`]) and ticks on each new frame, or after `stale_after`
 //! without one so the watchdog still trips; `TickTiming.deadline_ns` is then the wake time.
+//!
+//! # Every exit commands zero
+//!
+//! Whatever ends [`LiveLoop::run`] (the stop flag, the duration, arrival, an error, a panic), it
+//! publishes a zero DriveCommand (mode hold) and a Stop event naming why ([`StopReason`],
+//! `error: ...`, `panic`) on its way out; a panic does it from a guard's `Drop` while the stack
+//! unwinds (the release profile keeps `panic = "unwind"` for it). Only a failed DriveCommand
+//! publish ends the loop (the robot no longer hears it), and even then the zero is tried. A
+//! failed NavState, TickTiming or TrialEvent publish, a failed receive of the frames (the tick
+//! goes on without a fresh frame: the watchdog judges) and a failed wait on their event (the
+//! loop sleeps its timeout instead) are counted in [`BusFaults`], the first of each kind
+//! reported as a warning, never fatal (docs/loop.md).
+//!
+//! Built with the `fault-injection` feature (the root package's tests enable it; release
+//! builds do not), `ONAV_LOOP_FAULT` makes one of these happen on purpose: see
+//! [`fault`](mod@fault).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -43,7 +59,10 @@ use onav_nav::observe::{ObserveError, Observer, NO_HUMANS};
 use onav_nav::params::{NavConfig, NavParams, ParamError};
 use onav_nav::tick::{HeldInput, LoopLaw};
 use onav_nav::watchdog::{FrameCheck, Health, Transition, Watchdog, WatchdogConfig};
-use onav_rt::sched::{PeriodicTimer, RtSettings, RtSettingsError, TimerError};
+use onav_rt::sched::{sleep_until_ns, PeriodicTimer, RtSettings, RtSettingsError, TimerError};
+
+#[cfg(feature = "fault-injection")]
+pub mod fault;
 
 /// Fastest loop rate, Hz.
 pub const MAX_RATE_HZ: f64 = 1000.0;
@@ -199,10 +218,11 @@ impl LoopConfig {
     }
 }
 
-/// What stopped the loop.
+/// What stopped the loop (an error or a panic is not a reason [`LiveLoop::run`] returns: the
+/// Stop event then says `error: ...` or `panic`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StopReason {
-    /// SIGINT or SIGTERM (the stop flag).
+    /// SIGINT, SIGTERM or SIGHUP (the stop flag).
     Signal,
     /// `--duration` elapsed.
     Duration,
@@ -233,6 +253,60 @@ pub enum LoopError {
     /// The timer could not be set up.
     #[error(transparent)]
     Timer(#[from] TimerError),
+}
+
+/// Bus operations of the loop that failed without ending it (see the module docs), by kind.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BusFaults {
+    /// NavState publishes that failed.
+    pub state: u64,
+    /// TickTiming publishes that failed.
+    pub timing: u64,
+    /// TrialEvent publishes that failed (the Stop event's included).
+    pub events: u64,
+    /// Receives of the mocap frames that failed (those ticks had no fresh frame).
+    pub input: u64,
+    /// Waits on the frames' event that failed (frame-triggered mode: the loop slept instead).
+    pub wait: u64,
+}
+
+impl BusFaults {
+    /// Whether nothing failed.
+    pub fn is_empty(&self) -> bool {
+        *self == BusFaults::default()
+    }
+}
+
+impl std::fmt::Display for BusFaults {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "state={} timing={} events={} input={} wait={}",
+            self.state, self.timing, self.events, self.input, self.wait
+        )
+    }
+}
+
+/// The kinds of [`BusFaults`], for the first-failure warning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FaultKind {
+    State,
+    Timing,
+    Events,
+    Input,
+    Wait,
+}
+
+impl FaultKind {
+    fn what(self) -> &'static str {
+        match self {
+            FaultKind::State => "NavState publish",
+            FaultKind::Timing => "TickTiming publish",
+            FaultKind::Events => "TrialEvent publish",
+            FaultKind::Input => "mocap frame receive",
+            FaultKind::Wait => "wait on the mocap frames' event",
+        }
+    }
 }
 
 /// The newest valid observation, held between frames.
@@ -282,6 +356,9 @@ pub struct LiveLoop<S: Service = IpcService> {
     state: Publisher<NavState, S>,
     timing: Publisher<TickTiming, S>,
     events: Publisher<TrialEvent, S>,
+    faults: BusFaults,
+    #[cfg(feature = "fault-injection")]
+    injected: Option<fault::Fault>,
 }
 
 impl<S: Service> std::fmt::Debug for LiveLoop<S> {
@@ -321,7 +398,49 @@ impl<S: Service> LiveLoop<S> {
             state: bus.state_publisher()?,
             timing: bus.timing_publisher()?,
             events: bus.events_publisher()?,
+            faults: BusFaults::default(),
+            #[cfg(feature = "fault-injection")]
+            injected: fault::Fault::from_env().map_err(ConfigError::Parse)?,
         })
+    }
+
+    /// What failed on the bus so far without ending the loop.
+    pub fn faults(&self) -> BusFaults {
+        self.faults
+    }
+
+    /// Counts a failure that does not end the loop; the first of its kind is reported (on
+    /// stderr, through `tracing`), the rest only counted (and summed up at the exit).
+    fn count(&mut self, kind: FaultKind, error: &BusError) {
+        let n = match kind {
+            FaultKind::State => &mut self.faults.state,
+            FaultKind::Timing => &mut self.faults.timing,
+            FaultKind::Events => &mut self.faults.events,
+            FaultKind::Input => &mut self.faults.input,
+            FaultKind::Wait => &mut self.faults.wait,
+        };
+        *n += 1;
+        if *n == 1 {
+            tracing::warn!(
+                "{} failed at tick {}: {error}; counted, the loop goes on (later ones are \
+                 only counted)",
+                kind.what(),
+                self.tick
+            );
+        }
+    }
+
+    /// An injected failure at this point of this tick, if the fault plan says so.
+    #[cfg(feature = "fault-injection")]
+    fn injected(&self, at: fault::Point) -> Option<BusError> {
+        self.injected.as_ref().and_then(|f| f.at(at, self.tick))
+    }
+
+    /// Never, without the `fault-injection` feature.
+    #[cfg(not(feature = "fault-injection"))]
+    #[inline(always)]
+    fn injected(&self, _at: fault::Point) -> Option<BusError> {
+        None
     }
 
     /// The loop period, ns.
@@ -334,20 +453,44 @@ impl<S: Service> LiveLoop<S> {
         self.watchdog.health()
     }
 
-    fn event(&mut self, kind: TrialEventKind, reason: &str) -> Result<(), BusError> {
+    /// Publishes a TrialEvent; a failure is counted, never returned.
+    fn event(&mut self, kind: TrialEventKind, reason: &str) {
         let mut event = TrialEvent::new(kind, Origin::Loop, self.tick, reason);
-        self.events.publish(&mut event).map(|_| ())
+        let result = match self.injected(fault::Point::Event) {
+            Some(e) => Err(e),
+            None => self.events.publish(&mut event).map(|_| ()),
+        };
+        if let Err(e) = result {
+            self.count(FaultKind::Events, &e);
+        }
     }
 
     /// One tick: `deadline_ns` is what the loop slept until, `wake_ns` when it woke,
-    /// `overruns` the deadlines missed so far.
+    /// `overruns` the deadlines missed so far. Fails only when the DriveCommand cannot be
+    /// published; every other bus failure is counted ([`LiveLoop::faults`]).
     pub fn tick(
         &mut self,
         deadline_ns: u64,
         wake_ns: u64,
         overruns: u64,
     ) -> Result<TickOutcome, LoopError> {
-        let fresh = self.frames.latest_into(&mut self.frame)?;
+        #[cfg(feature = "fault-injection")]
+        if let Some(f) = &self.injected {
+            f.panic_at(self.tick);
+        }
+        let received = match self.injected(fault::Point::Input) {
+            Some(e) => Err(e),
+            None => self.frames.latest_into(&mut self.frame),
+        };
+        let fresh = match received {
+            Ok(fresh) => fresh,
+            Err(e) => {
+                // No fresh frame this tick: the watchdog judges the input's age as for any
+                // tick without one.
+                self.count(FaultKind::Input, &e);
+                false
+            }
+        };
         let input_received_ns = monotonic_ns();
         let frame = fresh.then_some(&self.frame);
         let check = frame.map(
@@ -371,13 +514,11 @@ impl<S: Service> LiveLoop<S> {
         let transition = self.watchdog.update(input_received_ns, check);
         if !self.core.arrived {
             match transition {
-                Transition::Started => self.event(TrialEventKind::Start, "first valid frame")?,
+                Transition::Started => self.event(TrialEventKind::Start, "first valid frame"),
                 Transition::Entered(cause) => {
-                    self.event(TrialEventKind::FailsafeEntered, cause.as_str())?
+                    self.event(TrialEventKind::FailsafeEntered, cause.as_str())
                 }
-                Transition::Left => {
-                    self.event(TrialEventKind::FailsafeLeft, "fresh valid frames")?
-                }
+                Transition::Left => self.event(TrialEventKind::FailsafeLeft, "fresh valid frames"),
                 Transition::None => {}
             }
         }
@@ -399,12 +540,21 @@ impl<S: Service> LiveLoop<S> {
         let (mut command, mut nav) = (out.command, out.nav);
         if out.arrived_now {
             self.arrived_at_ns = input_received_ns;
-            self.event(TrialEventKind::GoalReached, "goal reached")?;
+            self.event(TrialEventKind::GoalReached, "goal reached");
         }
         let compute_done_ns = monotonic_ns();
+        if let Some(e) = self.injected(fault::Point::Command) {
+            return Err(e.into());
+        }
         self.cmd.publish(&mut command)?;
         let publish_ns = command.stamp_ns;
-        self.state.publish(&mut nav)?;
+        let published = match self.injected(fault::Point::State) {
+            Some(e) => Err(e),
+            None => self.state.publish(&mut nav),
+        };
+        if let Err(e) = published {
+            self.count(FaultKind::State, &e);
+        }
         let mut timing = TickTiming {
             tick: self.tick,
             deadline_ns,
@@ -417,7 +567,13 @@ impl<S: Service> LiveLoop<S> {
             input_gaps: self.frames.gaps(),
             ..TickTiming::default()
         };
-        self.timing.publish(&mut timing)?;
+        let published = match self.injected(fault::Point::Timing) {
+            Some(e) => Err(e),
+            None => self.timing.publish(&mut timing),
+        };
+        if let Err(e) = published {
+            self.count(FaultKind::Timing, &e);
+        }
         self.tick += 1;
         let mode = DriveMode::try_from(command.mode).unwrap_or(DriveMode::Hold);
         Ok(TickOutcome {
@@ -441,17 +597,47 @@ impl<S: Service> LiveLoop<S> {
         self.core.arrived
     }
 
-    /// Commands zero (hold) and publishes the Stop event with `reason`.
+    /// Commands zero (hold) and publishes the Stop event with `reason`: both are tried; a
+    /// failed zero is the error returned, a failed event is counted.
     pub fn stop(&mut self, reason: &str) -> Result<(), LoopError> {
         let mut command = DriveCommand::zero(DriveMode::Hold);
         command.tick = self.tick;
-        self.cmd.publish(&mut command)?;
-        self.event(TrialEventKind::Stop, reason)?;
+        let zero = self.cmd.publish(&mut command);
+        self.event(TrialEventKind::Stop, reason);
+        zero?;
         Ok(())
     }
 
-    /// Runs until `stop` is set or `duration` elapses, then commands zero and publishes Stop.
+    /// Runs until `stop` is set or `duration` elapses (or arrival, see `stop_after_arrival_s`),
+    /// then commands zero and publishes Stop. On an error it commands zero and publishes Stop
+    /// (`error: ...`) too before returning it; on a panic a guard does it while unwinding
+    /// (`panic`). See the module docs.
     pub fn run(
+        &mut self,
+        stop: &AtomicBool,
+        duration: Option<Duration>,
+    ) -> Result<StopReason, LoopError> {
+        let guard = ZeroOnUnwind { live: self };
+        let ran = guard.live.ticks(stop, duration);
+        std::mem::forget(guard);
+        match ran {
+            Ok(reason) => {
+                self.stop(reason.as_str())?;
+                Ok(reason)
+            }
+            Err(e) => {
+                // The reason fits the event's text (64 bytes): the whole error goes to stderr.
+                let mut reason = String::from("error: ");
+                reason.push_str(&e.to_string());
+                // The error that ended the loop is the one to return, even if the zero fails.
+                let _ = self.stop(&reason);
+                Err(e)
+            }
+        }
+    }
+
+    /// The ticks of [`LiveLoop::run`], until a stop reason or an error.
+    fn ticks(
         &mut self,
         stop: &AtomicBool,
         duration: Option<Duration>,
@@ -459,43 +645,78 @@ impl<S: Service> LiveLoop<S> {
         let started = monotonic_ns();
         let end = duration
             .map(|d| started.saturating_add(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)));
-        let reason = match self.mode {
+        let done = |live: &LiveLoop<S>| {
+            if stop.load(Ordering::Relaxed) {
+                Some(StopReason::Signal)
+            } else if end.is_some_and(|e| monotonic_ns() >= e) {
+                Some(StopReason::Duration)
+            } else if live.arrival_done() {
+                Some(StopReason::Arrived)
+            } else {
+                None
+            }
+        };
+        match self.mode {
             LoopMode::Periodic => {
                 let mut timer = PeriodicTimer::new(Duration::from_nanos(self.period_ns))?;
                 loop {
-                    if stop.load(Ordering::Relaxed) {
-                        break StopReason::Signal;
-                    }
-                    if end.is_some_and(|e| monotonic_ns() >= e) {
-                        break StopReason::Duration;
-                    }
-                    if self.arrival_done() {
-                        break StopReason::Arrived;
+                    if let Some(reason) = done(self) {
+                        return Ok(reason);
                     }
                     let wake = timer.wait();
                     self.tick(wake.deadline_ns, wake.wake_ns, timer.overruns())?;
                 }
             }
             LoopMode::FrameTriggered => {
-                let timeout = Duration::from_nanos(self.watchdog.config().stale_after_ns);
+                let timeout_ns = self.watchdog.config().stale_after_ns;
+                let timeout = Duration::from_nanos(timeout_ns);
                 loop {
-                    if stop.load(Ordering::Relaxed) {
-                        break StopReason::Signal;
+                    if let Some(reason) = done(self) {
+                        return Ok(reason);
                     }
-                    if end.is_some_and(|e| monotonic_ns() >= e) {
-                        break StopReason::Duration;
+                    let waited = match self.injected(fault::Point::Wait) {
+                        Some(e) => Err(e),
+                        None => self.frames.wait(timeout),
+                    };
+                    if let Err(e) = waited {
+                        // No event to sleep on: sleep the timeout, so the watchdog still
+                        // judges on time and the loop does not spin.
+                        self.count(FaultKind::Wait, &e);
+                        sleep_until_ns(monotonic_ns().saturating_add(timeout_ns));
                     }
-                    if self.arrival_done() {
-                        break StopReason::Arrived;
-                    }
-                    self.frames.wait(timeout)?;
                     let wake_ns = monotonic_ns();
                     self.tick(wake_ns, wake_ns, 0)?;
                 }
             }
-        };
-        self.stop(reason.as_str())?;
-        Ok(reason)
+        }
+    }
+}
+
+/// Commands zero and publishes Stop (`panic`) when dropped, which [`LiveLoop::run`] lets happen
+/// only while a panic unwinds through it (it forgets the guard on every return).
+struct ZeroOnUnwind<'a, S: Service> {
+    live: &'a mut LiveLoop<S>,
+}
+
+impl<S: Service> Drop for ZeroOnUnwind<'_, S> {
+    fn drop(&mut self) {
+        // Whatever state the panic left the law in, the ports are whole: command zero.
+        let _ = self.live.stop("panic");
+    }
+}
+
+/// The points of a tick where the `fault-injection` feature can make the bus fail.
+#[cfg(not(feature = "fault-injection"))]
+mod fault {
+    /// See `fault::Point` with the feature.
+    #[derive(Debug, Clone, Copy)]
+    pub(super) enum Point {
+        Input,
+        Command,
+        State,
+        Timing,
+        Event,
+        Wait,
     }
 }
 
