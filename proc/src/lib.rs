@@ -11,9 +11,10 @@
 //!   output as [`Lines`]. Dropping a `Process` that still runs kills (SIGKILL) and reaps it, so a
 //!   failing caller leaves nothing running.
 //! - [`Lines`]: a piped stream read line by line on a thread of its own: each line is
-//!   forwarded whole (`[name] line`, one write under the lock of this process's stdout or
-//!   stderr, so two children's lines are never spliced into one) and/or kept for the caller to
-//!   wait on. The pipe is always drained to its end, so a child never blocks on a full pipe;
+//!   forwarded whole (`[name] line`, written under one lock for this process's stdout and
+//!   stderr both, so two children's lines are never spliced into one, even where stdout and
+//!   stderr are one pipe) and/or kept for the caller to wait on; [`write_line`] writes the
+//!   starter's own lines under the same lock. The pipe is always drained to its end, so a child never blocks on a full pipe;
 //!   bytes that are not UTF-8 are kept lossily, never end the reading.
 //!
 //! Every wait is bounded, and every operation has its own error ([`SpawnError`],
@@ -71,7 +72,7 @@ mod lines;
 mod process;
 mod spec;
 
-pub use lines::Lines;
+pub use lines::{write_line, Lines};
 pub use process::{Process, ReadyError, SignalError, SpawnError, StopError, Stopped, WaitError};
 pub use spec::{Forward, Output, Spec};
 

@@ -203,12 +203,8 @@ pub(crate) fn read_lines(
                     out.extend_from_slice(tag.as_bytes());
                     out.extend_from_slice(line.as_bytes());
                     out.push(b'\n');
-                    // One write of the whole line under the stream's lock: never spliced with
-                    // another child's line. A closed stream of ours does not stop the draining.
-                    let _ = match to {
-                        Forward::Stdout => write_whole(&mut std::io::stdout().lock(), &out),
-                        Forward::Stderr => write_whole(&mut std::io::stderr().lock(), &out),
-                    };
+                    // A closed stream of ours does not stop the draining.
+                    let _ = write_whole(to, &out);
                 }
                 let is_ready = watch_ready && line.trim() == "READY";
                 shared.push(line, is_ready);
@@ -218,9 +214,33 @@ pub(crate) fn read_lines(
     Ok(lines)
 }
 
-fn write_whole(w: &mut impl Write, bytes: &[u8]) -> std::io::Result<()> {
-    w.write_all(bytes)?;
-    w.flush()
+/// Held while a whole line is written to this process's stdout or stderr: one lock for both,
+/// so a line is never spliced with another, not even when stdout and stderr are one pipe or
+/// one terminal (as under systemd, or `2>&1`) and a line is longer than the pipe takes at once.
+static FORWARDING: Mutex<()> = Mutex::new(());
+
+/// Writes `bytes` (whole lines) to `to` under [`FORWARDING`] and the stream's own lock, flushed.
+fn write_whole(to: Forward, bytes: &[u8]) -> std::io::Result<()> {
+    let _whole = FORWARDING.lock().unwrap_or_else(PoisonError::into_inner);
+    fn put(w: &mut impl Write, bytes: &[u8]) -> std::io::Result<()> {
+        w.write_all(bytes)?;
+        w.flush()
+    }
+    match to {
+        Forward::Stdout => put(&mut std::io::stdout().lock(), bytes),
+        Forward::Stderr => put(&mut std::io::stderr().lock(), bytes),
+    }
+}
+
+/// Writes `line` and a newline to this process's stdout or stderr as one whole line, under the
+/// lock the forwarded lines of the children are written under (so the starter's own lines are
+/// never spliced with theirs either). A failed write (a closed pipe, a hung-up terminal) is
+/// returned, never a panic, unlike `println!`.
+pub fn write_line(to: Forward, line: &str) -> std::io::Result<()> {
+    let mut bytes = Vec::with_capacity(line.len() + 1);
+    bytes.extend_from_slice(line.as_bytes());
+    bytes.push(b'\n');
+    write_whole(to, &bytes)
 }
 
 /// The lines of a stream that is not read line by line (never any).
