@@ -4,14 +4,23 @@
 //! Start order: the logger first (it records everything), the loop, the drive (so the robot
 //! hears the first commands), then the mocap sources (ingest, the sim). Stop order
 //! ([`STOP_ORDER`]): the loop first (it commands zero and publishes its Stop while the logger
-//! still records), the drive, the sources, the logger last.
+//! still records), the mocap sources, the drive (it sends zero as it stops), the viewer, the
+//! logger last.
 
 use std::path::{Path, PathBuf};
 
 use crate::config::StackConfig;
 
-/// The order processes are stopped in.
-pub const STOP_ORDER: [&str; 5] = ["loop", "drive", "sim", "ingest", "logger"];
+/// The order processes are stopped in (`replay` and `viewer` for the stacks that have them).
+pub const STOP_ORDER: [&str; 7] = [
+    "loop", "ingest", "sim", "replay", "drive", "viewer", "logger",
+];
+
+/// How long the logger, asked to stop while a trial file is open, waits for the loop's Stop
+/// (which finishes the file) before it finishes the file itself (`onav-logger --await-stop`):
+/// when the launcher is killed the kernel signals every child at once (see
+/// [`crate::supervise`]), and the loop's zero and Stop must still be in the file.
+pub const LOGGER_AWAIT_STOP_S: f64 = 2.0;
 
 /// One process of the stack.
 #[derive(Clone, Debug)]
@@ -100,6 +109,8 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> Result<Vec<ProcessSpe
             args.push(scenario.to_string());
         }
         args.extend(logger_flags(&options.run_dir, table)?);
+        args.push("--await-stop".into());
+        args.push(LOGGER_AWAIT_STOP_S.to_string());
         specs.push(ProcessSpec {
             name: "logger",
             program: exe("onav-logger"),
@@ -172,6 +183,7 @@ mod tests {
         assert_eq!(logger.args[6], "--scenario");
         assert_eq!(logger.args[8], "--config-table");
         let logger_table = std::fs::read_to_string(&logger.args[9]).unwrap();
+        assert_eq!(logger.args[10..], ["--await-stop", "2"]);
         assert!(logger_table.contains("flush_ms = 50"), "{logger_table}");
         assert_eq!(specs[1].args[2..], ["--duration", "6"]);
         assert_eq!(specs[4].args[0], "live");
@@ -203,8 +215,13 @@ mod tests {
         let specs = plan(&stack, &options).unwrap();
         let table = std::fs::read_to_string(dir.path().join("logger.toml")).unwrap();
         assert_eq!(table.trim(), "flush = 50");
+        let at = specs[0]
+            .args
+            .iter()
+            .position(|a| a == "--config-table")
+            .unwrap();
         assert_eq!(
-            specs[0].args.last().map(String::as_str),
+            specs[0].args.get(at + 1).map(String::as_str),
             dir.path().join("logger.toml").to_str()
         );
     }

@@ -1,22 +1,45 @@
-//! The launcher's body (`onav run`): the stack configuration in, its processes started in
-//! order, supervised (the logger and ingest restarted when they die) until the loop ends the
-//! trial, a stop is asked for or a process that cannot be restarted dies, then stopped in order.
-//! What it has to say comes out as [`Event`]s for the binary to print.
+//! The launcher's body (`onav run`): the stack configuration in, every process's table run
+//! through that process's own `--check` (so a refused table starts nothing and leaves no file),
+//! its processes started in order, supervised (the logger and ingest restarted when they die)
+//! until the loop ends the trial, a stop is asked for or a process that cannot be restarted
+//! dies, then stopped in order. What it has to say comes out as [`Event`]s for the binary to
+//! print.
+//!
+//! # Stopping
+//!
+//! Every child runs in a process group of its own (see [`crate::supervise`]), so a stop reaches
+//! the launcher alone, however it comes: Ctrl-C at a terminal, SIGINT, SIGTERM or SIGHUP to the
+//! launcher, SIGTERM to its whole group. The binary counts them ([`StopRequests`]); the launcher
+//! then stops its children one at a time in [`STOP_ORDER`]: the loop first (its zero command
+//! and Stop event logged), the mocap sources, the drive (which sends zero as it stops), the
+//! viewer, the logger last. Each gets SIGINT and up to [`STOP_GRACE`] to exit, then SIGKILL. A
+//! second request during the stop changes nothing (the launcher says so); a third, or a stop
+//! that takes longer than [`STOP_BOUND`], kills (SIGKILL) every process still running at once
+//! and says so. `configs/onav.service` gives systemd a `TimeoutStopSec` longer than
+//! [`STOP_BOUND`].
 
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
+
+use onav_proc::WaitError;
 
 use crate::config::{ConfigError, StackConfig};
 use crate::plan::{plan, PlanError, PlanOptions, STOP_ORDER};
-use crate::supervise::{bin_dir, start, stop, Running};
+use crate::supervise::{bin_dir, check, spawn, start, wait_ready, CheckError, Running};
 
 /// How often the supervisor looks whether a process exited.
 const SUPERVISE_POLL: Duration = Duration::from_millis(20);
+/// How often a process's stop looks whether another stop request came.
+const STOP_POLL: Duration = Duration::from_millis(20);
 /// How long each process may take to stop after SIGINT before it is killed.
-const STOP_GRACE: Duration = Duration::from_secs(5);
+pub const STOP_GRACE: Duration = Duration::from_secs(5);
+/// How long the whole ordered stop may take before every process still running is killed.
+pub const STOP_BOUND: Duration = Duration::from_secs(20);
+/// The stop request that kills the rest at once (the third: a second one is only noted).
+pub const ESCALATING_REQUEST: u32 = 3;
 /// How much longer than `--duration` the loop may take to end the trial.
 const DURATION_SLACK_S: f64 = 10.0;
 /// The variable that carries the run's iceoryx2 prefix to every process (`onav_bus::PREFIX_ENV`).
@@ -33,6 +56,29 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// How long to wait for each process's READY.
     pub ready_timeout: Duration,
+}
+
+/// The stop requests the launcher had (the binary's signal handler adds one per SIGINT,
+/// SIGTERM or SIGHUP): the first stops the stack in order, the second is only noted, the third
+/// ([`ESCALATING_REQUEST`]) kills every process still running.
+#[derive(Debug, Default)]
+pub struct StopRequests(AtomicU32);
+
+impl StopRequests {
+    /// None yet.
+    pub const fn new() -> StopRequests {
+        StopRequests(AtomicU32::new(0))
+    }
+
+    /// One more (from a signal handler's thread); how many there are now.
+    pub fn request(&self) -> u32 {
+        self.0.fetch_add(1, Ordering::SeqCst).saturating_add(1)
+    }
+
+    /// How many there are.
+    pub fn count(&self) -> u32 {
+        self.0.load(Ordering::SeqCst)
+    }
 }
 
 /// The run could not be made, or failed.
@@ -54,6 +100,9 @@ pub enum LaunchError {
     /// The plan could not be made.
     #[error(transparent)]
     Plan(#[from] PlanError),
+    /// A process refused its table (nothing was started).
+    #[error(transparent)]
+    Check(#[from] CheckError),
     /// `--duration` is not a positive number of seconds.
     #[error("--duration: {0} is not a positive number of seconds")]
     Duration(f64),
@@ -61,6 +110,9 @@ pub enum LaunchError {
     /// stopped in order first).
     #[error("{0}")]
     Failed(String),
+    /// The ordered stop was cut short: the processes still running were killed (SIGKILL).
+    #[error("the stop was cut short ({0}): processes were killed (SIGKILL)")]
+    Escalated(&'static str),
 }
 
 /// What the launcher says while it runs (printed as `[launcher] ...`).
@@ -72,6 +124,11 @@ pub enum Event<'a> {
         name: &'a str,
         /// The stack configuration.
         path: &'a Path,
+    },
+    /// Every process's `--check` accepted its table.
+    Checked {
+        /// The processes, in start order.
+        names: Vec<&'a str>,
     },
     /// A process printed READY.
     Ready {
@@ -89,12 +146,38 @@ pub enum Event<'a> {
         /// How it ended.
         status: ExitStatus,
     },
+    /// The ordered stop begins.
+    Stopping {
+        /// The processes, in the order they are stopped.
+        order: Vec<&'a str>,
+        /// Whether a stop request (a signal) began it.
+        asked: bool,
+    },
+    /// Another stop request came during the stop: nothing changes.
+    StillStopping {
+        /// The process being stopped.
+        waiting_for: &'a str,
+    },
+    /// A process stopped.
+    Stopped {
+        /// The process.
+        name: &'a str,
+        /// How it ended.
+        status: ExitStatus,
+    },
     /// A process did not stop within the grace period and was killed.
     Killed {
         /// The process.
         name: &'a str,
         /// The grace period.
         grace: Duration,
+    },
+    /// The rest were killed at once.
+    Escalated {
+        /// Why.
+        why: &'static str,
+        /// The processes killed.
+        killed: Vec<&'a str>,
     },
     /// A process (not a source) exited with something other than 0 at the stop.
     Exited {
@@ -117,7 +200,10 @@ impl Event<'_> {
     pub fn is_warning(&self) -> bool {
         matches!(
             self,
-            Event::Restarting { .. } | Event::Killed { .. } | Event::Exited { .. }
+            Event::Restarting { .. }
+                | Event::Killed { .. }
+                | Event::Escalated { .. }
+                | Event::Exited { .. }
         )
     }
 }
@@ -126,14 +212,36 @@ impl fmt::Display for Event<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Event::Trial { name, path } => write!(f, "trial {name:?} from {}", path.display()),
+            Event::Checked { names } => write!(f, "tables checked: {}", names.join(", ")),
             Event::Ready { name, pid } => write!(f, "{name} ready (pid {pid})"),
             Event::TrialOver => write!(f, "the loop ended the trial"),
             Event::Restarting { name, status } => {
                 write!(f, "{name} died ({status}): restarting it")
             }
+            Event::Stopping { order, asked } => {
+                write!(f, "stopping in order: {}", order.join(", "))?;
+                if *asked {
+                    write!(f, " (stop again twice to kill them at once)")?;
+                }
+                Ok(())
+            }
+            Event::StillStopping { waiting_for } => write!(
+                f,
+                "still stopping in order (waiting for {waiting_for}); stop once more to kill the rest at once"
+            ),
+            Event::Stopped { name, status } => write!(f, "{name} stopped ({status})"),
             Event::Killed { name, grace } => {
                 write!(f, "{name} did not stop within {grace:?}: killed")
             }
+            Event::Escalated { why, killed } => write!(
+                f,
+                "{why}: killing the rest at once (SIGKILL): {}",
+                if killed.is_empty() {
+                    "none left".to_owned()
+                } else {
+                    killed.join(", ")
+                }
+            ),
             Event::Exited { name, code } => write!(f, "{name} exited with {code:?}"),
             Event::Done { name, out } => {
                 write!(f, "trial {name:?} done; logs in {}", out.display())
@@ -192,13 +300,18 @@ fn overall_bound(duration: Option<f64>) -> Option<Duration> {
     duration.and_then(|d| Duration::try_from_secs_f64(d + DURATION_SLACK_S).ok())
 }
 
-/// Runs the stack (see the module docs) until the trial ends or `stopping` is set (the binary's
-/// Ctrl-C handler); `report` sees every [`Event`].
-pub fn run(
-    options: &RunOptions,
-    stopping: &AtomicBool,
-    mut report: impl FnMut(Event<'_>),
-) -> Result<(), LaunchError> {
+/// A run made ready to start: its folder, its stack, its processes (every table checked).
+struct Prepared {
+    run_dir: RunDir,
+    stack: StackConfig,
+    out: PathBuf,
+    env: Vec<(String, String)>,
+    specs: Vec<crate::plan::ProcessSpec>,
+}
+
+/// Reads the stack, plans its processes and runs each table through its process's own
+/// `--check`; creates nothing outside the run's own folder.
+fn prepare(options: &RunOptions, report: &mut impl FnMut(Event<'_>)) -> Result<Prepared, LaunchError> {
     let run_dir = RunDir::create()?;
     let config_path = match &options.config {
         Some(p) => p.clone(),
@@ -210,15 +323,10 @@ pub fn run(
             return Err(LaunchError::Duration(d));
         }
     }
-    let out = &options.out;
-    std::fs::create_dir_all(out).map_err(|source| LaunchError::Io {
-        what: "creating the output folder",
-        path: out.clone(),
-        source,
-    })?;
-    let out = std::fs::canonicalize(out).map_err(|source| LaunchError::Io {
+    // Absolute, but not made yet: a refused table must leave nothing behind.
+    let out = std::path::absolute(&options.out).map_err(|source| LaunchError::Io {
         what: "resolving the output folder",
-        path: out.clone(),
+        path: options.out.clone(),
         source,
     })?;
     let mut env: Vec<(String, String)> = Vec::new();
@@ -238,41 +346,95 @@ pub fn run(
             bin_dir: bin_dir(),
         },
     )?;
+    for spec in &specs {
+        check(spec, &env)?;
+    }
+    report(Event::Checked {
+        names: specs.iter().map(|s| s.name).collect(),
+    });
+    Ok(Prepared {
+        run_dir,
+        stack,
+        out,
+        env,
+        specs,
+    })
+}
 
+/// `onav run --check`: reads the stack and runs every table through its process's own
+/// `--check`, starting nothing and writing nothing (see [`run`]).
+pub fn check_stack(options: &RunOptions, mut report: impl FnMut(Event<'_>)) -> Result<(), LaunchError> {
+    prepare(options, &mut report).map(|_| ())
+}
+
+/// Runs the stack (see the module docs) until the trial ends or a stop is requested
+/// (`requests`, counted by the binary's signal handler); `report` sees every [`Event`]. A table
+/// refused by its process's `--check` starts nothing and leaves the output folder untouched.
+pub fn run(
+    options: &RunOptions,
+    requests: &StopRequests,
+    mut report: impl FnMut(Event<'_>),
+) -> Result<(), LaunchError> {
+    let Prepared {
+        run_dir,
+        stack,
+        out,
+        env,
+        specs,
+    } = prepare(options, &mut report)?;
+    std::fs::create_dir_all(&out).map_err(|source| LaunchError::Io {
+        what: "creating the output folder",
+        path: out.clone(),
+        source,
+    })?;
+
+    let asked = || requests.count() > 0;
     let mut running: Vec<Running> = Vec::new();
     let mut failure: Option<String> = None;
     for spec in &specs {
-        if stopping.load(Ordering::SeqCst) {
+        if asked() {
             break;
         }
-        match start(spec, &env, options.ready_timeout) {
-            Ok(r) => {
-                report(Event::Ready {
-                    name: spec.name,
-                    pid: r.process.id(),
-                });
-                running.push(r);
+        let mut r = match spawn(spec, &env) {
+            Ok(r) => r,
+            Err(e) => {
+                failure = Some(e.to_string());
+                break;
             }
+        };
+        let ready = wait_ready(&mut r, options.ready_timeout, &asked);
+        let pid = r.process.id();
+        // Started, ready or not: from now on it is stopped in order like the others.
+        running.push(r);
+        match ready {
+            Ok(true) => report(Event::Ready {
+                name: spec.name,
+                pid,
+            }),
+            Ok(false) => break,
             Err(e) => {
                 failure = Some(e.to_string());
                 break;
             }
         }
     }
-    if failure.is_none() {
+    if failure.is_none() && !asked() {
         failure = supervise(
             &mut running,
             &stack.name,
             &env,
             options,
-            stopping,
+            requests,
             &mut report,
         );
     }
-    stop_in_order(&mut running, &mut report);
+    let escalated = stop_in_order(&mut running, requests, STOP_BOUND, &mut report);
     drop(run_dir);
     if let Some(f) = failure {
         return Err(LaunchError::Failed(f));
+    }
+    if let Some(why) = escalated {
+        return Err(LaunchError::Escalated(why));
     }
     report(Event::Done {
         name: &stack.name,
@@ -281,18 +443,19 @@ pub fn run(
     Ok(())
 }
 
-/// Watches the processes until the loop ends the trial, `stopping`, or a failure (returned).
+/// Watches the processes until the loop ends the trial, a stop request, or a failure
+/// (returned).
 fn supervise(
     running: &mut [Running],
     trial: &str,
     env: &[(String, String)],
     options: &RunOptions,
-    stopping: &AtomicBool,
+    requests: &StopRequests,
     report: &mut impl FnMut(Event<'_>),
 ) -> Option<String> {
     let started = Instant::now();
     let overall = overall_bound(options.duration);
-    while !stopping.load(Ordering::SeqCst) {
+    while requests.count() == 0 {
         let mut trial_over = false;
         for r in running.iter_mut() {
             let Ok(Some(status)) = r.process.try_wait() else {
@@ -340,25 +503,136 @@ fn supervise(
     None
 }
 
-/// The ordered stop ([`STOP_ORDER`]); reports a kill, and an exit other than 0 of a process
-/// that is not a mocap source.
-fn stop_in_order(running: &mut [Running], report: &mut impl FnMut(Event<'_>)) {
-    let mut codes = Vec::new();
+/// How one process's stop ended.
+enum StopOutcome {
+    /// It exited (by itself, or after SIGINT).
+    Exited(ExitStatus),
+    /// Its grace passed: killed.
+    Killed(ExitStatus),
+    /// The whole stop is escalated: this one and the rest are to be killed at once.
+    Escalate(&'static str),
+}
+
+/// The ordered stop ([`STOP_ORDER`], see the module docs); `bound` is the longest it may take
+/// ([`STOP_BOUND`]). Reports each stop, a kill, an exit other than 0 of a process that is not
+/// a mocap source, and an escalation, whose cause it returns.
+pub fn stop_in_order(
+    running: &mut [Running],
+    requests: &StopRequests,
+    bound: Duration,
+    report: &mut impl FnMut(Event<'_>),
+) -> Option<&'static str> {
+    let end = Instant::now() + bound;
+    let mut order: Vec<usize> = Vec::new();
     for name in STOP_ORDER {
-        for r in running.iter_mut().filter(|r| r.spec.name == name) {
-            let stopped = stop(r, STOP_GRACE);
-            if stopped.is_some_and(|s| s.killed) {
+        order.extend((0..running.len()).filter(|&i| running[i].spec.name == name));
+    }
+    // A process whose name has no place in the order (none should) goes just before the logger.
+    let logger_at = order
+        .iter()
+        .position(|&i| running[i].spec.name == "logger")
+        .unwrap_or(order.len());
+    let unplaced: Vec<usize> = (0..running.len()).filter(|i| !order.contains(i)).collect();
+    for (k, i) in unplaced.into_iter().enumerate() {
+        order.insert(logger_at + k, i);
+    }
+    if order.is_empty() {
+        return None;
+    }
+    report(Event::Stopping {
+        order: order.iter().map(|&i| running[i].spec.name).collect(),
+        asked: requests.count() > 0,
+    });
+    let mut seen = requests.count().max(1);
+    let mut codes = Vec::new();
+    let mut escalated = None;
+    for (at, &i) in order.iter().enumerate() {
+        let r = &mut running[i];
+        let name = r.spec.name;
+        match stop_one(r, requests, &mut seen, end, report) {
+            StopOutcome::Exited(status) => {
+                report(Event::Stopped { name, status });
+                codes.push((name, status.code()));
+            }
+            StopOutcome::Killed(status) => {
                 report(Event::Killed {
                     name,
                     grace: STOP_GRACE,
                 });
+                codes.push((name, status.code()));
             }
-            codes.push((name, stopped.and_then(|s| s.status.code())));
+            StopOutcome::Escalate(why) => {
+                escalated = Some(why);
+                let rest = &order[at..];
+                for &j in rest {
+                    let _ = running[j].process.signal(libc::SIGKILL);
+                }
+                let killed = rest
+                    .iter()
+                    .filter_map(|&j| {
+                        let r = &mut running[j];
+                        let was_running = r.process.is_running();
+                        let _ = r.process.kill();
+                        was_running.then_some(r.spec.name)
+                    })
+                    .collect();
+                report(Event::Escalated { why, killed });
+                break;
+            }
         }
     }
     for (name, code) in codes {
-        if code != Some(0) && name != "sim" && name != "ingest" {
+        if code != Some(0) && name != "sim" && name != "ingest" && name != "replay" {
             report(Event::Exited { name, code });
         }
     }
+    escalated
 }
+
+/// Stops one process: SIGINT, then waits (in slices, looking at the stop requests) up to
+/// [`STOP_GRACE`], then SIGKILL; escalates on the third request or past `end`.
+fn stop_one(
+    r: &mut Running,
+    requests: &StopRequests,
+    seen: &mut u32,
+    end: Instant,
+    report: &mut impl FnMut(Event<'_>),
+) -> StopOutcome {
+    let killed = |r: &mut Running| match r.process.kill() {
+        Ok(status) => StopOutcome::Killed(status),
+        Err(_) => StopOutcome::Escalate("a process could not be killed"),
+    };
+    match r.process.try_wait() {
+        Ok(Some(status)) => return StopOutcome::Exited(status),
+        Ok(None) => {}
+        Err(_) => return killed(r),
+    }
+    // It may exit between the look and the signal; the wait below sees that.
+    let _ = r.process.signal(libc::SIGINT);
+    let grace_end = Instant::now() + STOP_GRACE;
+    loop {
+        match r.process.wait_exit(STOP_POLL) {
+            Ok(status) => return StopOutcome::Exited(status),
+            Err(WaitError::TimedOut { .. }) => {}
+            Err(WaitError::Wait { .. }) => return killed(r),
+        }
+        let n = requests.count();
+        if n >= ESCALATING_REQUEST {
+            return StopOutcome::Escalate("a third stop request");
+        }
+        if n > *seen {
+            *seen = n;
+            report(Event::StillStopping {
+                waiting_for: r.spec.name,
+            });
+        }
+        let now = Instant::now();
+        if now >= end {
+            return StopOutcome::Escalate("the stop took longer than its bound");
+        }
+        if now >= grace_end {
+            return killed(r);
+        }
+    }
+}
+

@@ -166,17 +166,11 @@ pub struct LiveStats {
     pub send_errors: u64,
 }
 
-/// Runs the lab until `stop` is set: builds the world, opens the bus (and socket), calls `on_ready`, then
-/// films and drives at the mocap rate.
-pub fn run(
-    cfg: &LiveConfig,
-    bus: &Bus,
-    stop: &AtomicBool,
-    on_ready: impl FnOnce(),
-) -> Result<LiveStats, LiveError> {
+/// The scenario and the world `cfg` makes, checked against `cfg` (the datagram must carry every
+/// body): what [`run`] starts from, and all that [`check`] does.
+fn world_of(cfg: &LiveConfig) -> Result<(Scenario, World), LiveError> {
     let scenario = Scenario::load(&cfg.scenario)?;
-    let mut world = World::from_scenario(&scenario)?;
-    let mut vicon = VirtualVicon::new(&scenario.mocap, &world);
+    let world = World::from_scenario(&scenario)?;
     let needed = onav_wire::vicon::encoded_len(1 + world.humans.len());
     if cfg.emit == Emit::ViconUdp && needed > cfg.buffer_size {
         return Err(LiveError::Config {
@@ -188,6 +182,25 @@ pub fn run(
             ),
         });
     }
+    Ok((scenario, world))
+}
+
+/// Checks `cfg` as [`run`] would before it starts (the scenario loads, the world builds, the
+/// datagram carries every body), opening no bus and no socket (`onav-sim live --check`).
+pub fn check(cfg: &LiveConfig) -> Result<(), LiveError> {
+    world_of(cfg).map(|_| ())
+}
+
+/// Runs the lab until `stop` is set: builds the world, opens the bus (and socket), calls `on_ready`, then
+/// films and drives at the mocap rate.
+pub fn run(
+    cfg: &LiveConfig,
+    bus: &Bus,
+    stop: &AtomicBool,
+    on_ready: impl FnOnce(),
+) -> Result<LiveStats, LiveError> {
+    let (scenario, mut world) = world_of(cfg)?;
+    let mut vicon = VirtualVicon::new(&scenario.mocap, &world);
     let mut commands = bus.cmd_subscriber()?;
     let mut publisher = match cfg.emit {
         Emit::Bus => Some(bus.mocap_publisher()?),

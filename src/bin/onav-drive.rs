@@ -5,9 +5,12 @@
 //! ```
 //!
 //! Refuses to run when the table says `enabled = false`. Prints `READY` on stdout once the DDS
-//! writer and the bus subscriber are open; on SIGINT/SIGTERM it writes a zero, waits for its
-//! acknowledgement (bounded), prints one `onav-drive stats: ...` line and exits 0. Logs go to
-//! stderr (`RUST_LOG`, default `info` with RustDDS and ros2-client at `warn`).
+//! writer and the bus subscriber are open; on SIGINT, SIGTERM or SIGHUP it writes a zero, waits
+//! for its acknowledgement (bounded), prints one `onav-drive stats: ...` line and exits 0. Logs
+//! go to stderr (`RUST_LOG`, default `info` with RustDDS and ros2-client at `warn`).
+//!
+//! `--check` only reads and validates the table: prints `ok` and exits 0, or prints the
+//! refusal (naming the field) and exits 2; it opens no DDS participant and no bus.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -31,6 +34,9 @@ struct Args {
     /// A [drive] table file, or a stack config with a [drive] table.
     #[arg(long)]
     config: PathBuf,
+    /// Only validate the table: print `ok` (exit 0) or the refusal (exit 2).
+    #[arg(long)]
+    check: bool,
 }
 
 fn main() -> ExitCode {
@@ -41,7 +47,20 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    match main_inner() {
+    let args = Args::parse();
+    if args.check {
+        return match checked(&args) {
+            Ok(_) => {
+                println!("ok");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("onav-drive: {e:#}");
+                ExitCode::from(2)
+            }
+        };
+    }
+    match main_inner(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("onav-drive: {e:#}");
@@ -50,8 +69,8 @@ fn main() -> ExitCode {
     }
 }
 
-fn main_inner() -> anyhow::Result<()> {
-    let args = Args::parse();
+/// The table, validated and enabled.
+fn checked(args: &Args) -> anyhow::Result<DriveConfig> {
     let config = DriveConfig::load(&args.config)?;
     if !config.enabled {
         bail!(
@@ -59,10 +78,15 @@ fn main_inner() -> anyhow::Result<()> {
             args.config.display()
         );
     }
+    Ok(config)
+}
+
+fn main_inner(args: Args) -> anyhow::Result<()> {
+    let config = checked(&args)?;
     let shutdown = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&shutdown);
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
-        .context("cannot install the SIGINT/SIGTERM handler")?;
+        .context("cannot install the SIGINT/SIGTERM/SIGHUP handler")?;
 
     let bus = Bus::open(NODE_NAME)?;
     let stats = run(&config, &bus, &shutdown, |_| {
@@ -71,6 +95,9 @@ fn main_inner() -> anyhow::Result<()> {
         let _ = writeln!(out, "READY");
         let _ = out.flush();
     })?;
-    println!("onav-drive stats: {stats}");
+    // The launcher may be gone (its pipe closed): the zero is sent, whatever this write does.
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "onav-drive stats: {stats}");
+    let _ = out.flush();
     Ok(())
 }

@@ -9,8 +9,11 @@
 //! The config file is a stack config whose `[ingest]` table is read (or a bare ingest config);
 //! see `onav_ingest::config`. Prints `READY` on stdout once the UDP socket is bound (Vicon) or the
 //! client is started (VRPN; the server need not be up yet) and the publisher open; on
-//! SIGINT/SIGTERM it stops, prints one `onav-ingest stats: ...` line and exits 0. Logs go to
-//! stderr (`RUST_LOG`, default `info`).
+//! SIGINT, SIGTERM or SIGHUP it stops, prints one `onav-ingest stats: ...` line and exits 0.
+//! Logs go to stderr (`RUST_LOG`, default `info`).
+//!
+//! `--check` only reads and validates the config with the flags: prints `ok` and exits 0, or
+//! prints the refusal (naming the field) and exits 2; it binds no socket and opens no bus.
 
 use std::io::Write;
 use std::net::IpAddr;
@@ -42,6 +45,9 @@ struct Args {
     /// VRPN server `host:port`, overriding `[vrpn] server` (source_kind = "vrpn").
     #[arg(long)]
     vrpn_server: Option<String>,
+    /// Only validate the config and the flags: print `ok` (exit 0) or the refusal (exit 2).
+    #[arg(long)]
+    check: bool,
 }
 
 fn main() -> ExitCode {
@@ -52,7 +58,20 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    match main_inner() {
+    let args = Args::parse();
+    if args.check {
+        return match checked(&args) {
+            Ok(_) => {
+                println!("ok");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("onav-ingest: {e:#}");
+                ExitCode::from(2)
+            }
+        };
+    }
+    match main_inner(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("onav-ingest: {e:#}");
@@ -61,8 +80,8 @@ fn main() -> ExitCode {
     }
 }
 
-fn main_inner() -> anyhow::Result<()> {
-    let args = Args::parse();
+/// The config with the flags over it, validated.
+fn checked(args: &Args) -> anyhow::Result<IngestConfig> {
     let mut config = IngestConfig::load(&args.config)?;
     if let Some(port) = args.port {
         config.port = port;
@@ -70,22 +89,30 @@ fn main_inner() -> anyhow::Result<()> {
     if let Some(bind) = args.bind {
         config.bind = bind;
     }
-    if let (Some(server), Some(vrpn)) = (args.vrpn_server, config.vrpn.as_mut()) {
-        vrpn.server = server;
+    if let (Some(server), Some(vrpn)) = (&args.vrpn_server, config.vrpn.as_mut()) {
+        vrpn.server = server.clone();
     }
     config.validate()?;
+    Ok(config)
+}
+
+fn main_inner(args: Args) -> anyhow::Result<()> {
+    let config = checked(&args)?;
 
     let shutdown = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&shutdown);
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
-        .context("cannot install the SIGINT/SIGTERM handler")?;
+        .context("cannot install the SIGINT/SIGTERM/SIGHUP handler")?;
 
     let bus = Bus::open(NODE_NAME)?;
     let stats = match config.source_kind {
         SourceKind::ViconUdp => run(&config, &bus, &shutdown, |_| ready())?.to_string(),
         SourceKind::Vrpn => vrpn_client::run(&config, &bus, &shutdown, ready)?.to_string(),
     };
-    println!("onav-ingest stats: {stats}");
+    // The launcher may be gone (its pipe closed): the stop is done, whatever this write does.
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "onav-ingest stats: {stats}");
+    let _ = out.flush();
     Ok(())
 }
 

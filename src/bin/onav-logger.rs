@@ -13,6 +13,16 @@
 //!
 //! `--recover FILE` rewrites a crashed trial file into a finished copy instead, printing
 //! `RECOVERED <copy> messages=N complete=BOOL` and the copy's counts.
+//!
+//! `--await-stop S`: asked to stop (SIGINT, SIGTERM, SIGHUP) while a trial file is open, keep
+//! recording up to S seconds for the loop's Stop event, which finishes the file, then finish
+//! it anyway; a second signal finishes at once. The launcher sets it: when the launcher is
+//! killed, the kernel sends every process of the stack SIGTERM at once, and the file must
+//! still end with the loop's zero command and its Stop.
+//!
+//! `--check` only validates the table, the flags and the `--config` file: prints `ok` and exits
+//! 0, or prints the refusal (naming the field or flag) and exits 2; it opens no bus and creates
+//! no folder or file.
 
 use anyhow::Context;
 use clap::Parser;
@@ -21,7 +31,8 @@ use onav_logger::{Compression, LoggerTable, TrialMeta, TrialSummary};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::time::{Duration, Instant};
 
 /// Records the onav bus to MCAP (ros2msg + cdr), one file per trial.
 #[derive(Parser, Debug)]
@@ -64,6 +75,65 @@ struct Args {
     /// `<out>/<stem>-recovered.mcap` with a proper footer, print it, and exit.
     #[arg(long, value_name = "FILE")]
     recover: Option<PathBuf>,
+    /// Asked to stop while a trial file is open, wait up to this many seconds for the loop's
+    /// Stop event (which finishes the file) before finishing it (see the binary's docs).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    await_stop: f64,
+    /// Only validate the table, the flags and the config file: print `ok` (exit 0) or the
+    /// refusal (exit 2).
+    #[arg(long)]
+    check: bool,
+}
+
+/// What the stop waits for: the signals so far, whether a trial file is open, whether the
+/// logger is done.
+#[derive(Default)]
+struct Gate {
+    state: Mutex<GateState>,
+    changed: Condvar,
+}
+
+#[derive(Default)]
+struct GateState {
+    signals: u32,
+    file_open: bool,
+    done: bool,
+}
+
+impl Gate {
+    fn update(&self, f: impl FnOnce(&mut GateState)) {
+        f(&mut self.state.lock().unwrap_or_else(PoisonError::into_inner));
+        self.changed.notify_all();
+    }
+
+    /// Sets `stop` once a signal came and (with `await_stop`) no trial file is open any more,
+    /// a second signal came, or `await_stop` passed since the first; returns when the logger is
+    /// done.
+    fn stop_when_due(&self, stop: &AtomicBool, await_stop: Duration) {
+        let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        while state.signals == 0 && !state.done {
+            state = self
+                .changed
+                .wait(state)
+                .unwrap_or_else(PoisonError::into_inner);
+        }
+        let end = Instant::now() + await_stop;
+        while !state.done && state.file_open && state.signals < 2 {
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                tracing::warn!(
+                    "no Stop event within {await_stop:?} of the stop signal: finishing the trial file"
+                );
+                break;
+            }
+            state = self
+                .changed
+                .wait_timeout(state, left)
+                .unwrap_or_else(PoisonError::into_inner)
+                .0;
+        }
+        stop.store(true, Ordering::Relaxed);
+    }
 }
 
 fn parse_compression(s: &str) -> Result<Compression, String> {
@@ -93,7 +163,20 @@ fn main() -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
-    match real_main() {
+    let args = Args::parse();
+    if args.check {
+        return match checked(&args) {
+            Ok(_) => {
+                println!("ok");
+                std::process::ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("onav-logger: {}", error_text(&e));
+                std::process::ExitCode::from(2)
+            }
+        };
+    }
+    match real_main(args) {
         Ok(true) => std::process::ExitCode::SUCCESS,
         Ok(false) => std::process::ExitCode::from(2),
         Err(e) => {
@@ -152,9 +235,37 @@ fn logger_table(args: &Args) -> anyhow::Result<LoggerTable> {
     Ok(table)
 }
 
+/// The trial's metadata and the `[logger]` table with the flags, validated (no file written,
+/// no folder made).
+fn checked(args: &Args) -> anyhow::Result<(TrialMeta, LoggerTable, Duration)> {
+    let await_stop = Duration::try_from_secs_f64(args.await_stop).map_err(|_| {
+        anyhow::anyhow!(
+            "--await-stop: {} is not a number of seconds (zero or more)",
+            args.await_stop
+        )
+    })?;
+    if let Some(src) = &args.recover {
+        std::fs::metadata(src).with_context(|| format!("--recover {}", src.display()))?;
+    }
+    let name = args.name.clone().unwrap_or_else(|| {
+        args.config
+            .as_ref()
+            .and_then(|c| c.file_stem())
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "trial".to_owned())
+    });
+    let mut meta = TrialMeta::new(&name);
+    if let Some(config) = &args.config {
+        meta = meta.with_config_file(config)?;
+    }
+    if let Some(scenario) = &args.scenario {
+        meta.scenario = scenario.clone();
+    }
+    Ok((meta, logger_table(args)?, await_stop))
+}
+
 /// Ok(true) when every trial file was written completely.
-fn real_main() -> anyhow::Result<bool> {
-    let args = Args::parse();
+fn real_main(args: Args) -> anyhow::Result<bool> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
     if let Some(src) = &args.recover {
@@ -176,52 +287,56 @@ fn real_main() -> anyhow::Result<bool> {
         print_summary("FINISHED", &summary);
         return Ok(true);
     }
-    let name = args.name.clone().unwrap_or_else(|| {
-        args.config
-            .as_ref()
-            .and_then(|c| c.file_stem())
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "trial".to_owned())
-    });
-    let mut meta = TrialMeta::new(&name);
-    if let Some(config) = &args.config {
-        meta = meta.with_config_file(config)?;
-    }
-    if let Some(scenario) = &args.scenario {
-        meta.scenario = scenario.clone();
-    }
-    let config = LoggerConfig::new(args.out.clone(), meta).with_table(&logger_table(&args)?);
+    let (meta, table, await_stop) = checked(&args)?;
+    let config = LoggerConfig::new(args.out.clone(), meta).with_table(&table);
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-        .context("cannot install the SIGINT/SIGTERM handler")?;
+    // A signal (ctrlc's `termination` feature: SIGINT, SIGTERM, SIGHUP) opens the gate; the
+    // gate sets `stop` when it is due (see `--await-stop`).
+    let stop = AtomicBool::new(false);
+    let gate = Arc::new(Gate::default());
+    let signalled = Arc::clone(&gate);
+    ctrlc::set_handler(move || signalled.update(|s| s.signals += 1))
+        .context("cannot install the SIGINT/SIGTERM/SIGHUP handler")?;
 
     let mut all_complete = true;
-    let report = run(&config, &stop, |event| match event {
-        LoggerEvent::Ready { path } => {
-            tracing::info!("recording to {}", path.display());
-            let mut out = std::io::stdout().lock();
-            let _ = writeln!(out, "READY");
-            let _ = out.flush();
-        }
-        LoggerEvent::Opened { path } => tracing::info!("new trial file {}", path.display()),
-        LoggerEvent::Finished(summary) => print_summary("FINISHED", &summary),
-        LoggerEvent::Failed(e) => {
-            // The footer could not be written (disk full at the end), or an earlier write
-            // failed: either way the file is incomplete, and the exit code says so.
-            all_complete = false;
-            tracing::error!("{}: the trial file is incomplete", e.error);
-            print_summary("FAILED", &e.summary);
-        }
-        LoggerEvent::WriteFailed(e) => {
-            all_complete = false;
-            tracing::error!("{e}; later messages of this trial are counted lost");
-        }
-        LoggerEvent::CreateFailed(e) => {
-            all_complete = false;
-            tracing::error!("{e}; nothing is recorded until the next trial start");
-        }
+    let report = std::thread::scope(|scope| {
+        scope.spawn(|| gate.stop_when_due(&stop, await_stop));
+        let report = run(&config, &stop, |event| match event {
+            LoggerEvent::Ready { path } => {
+                gate.update(|s| s.file_open = true);
+                tracing::info!("recording to {}", path.display());
+                let mut out = std::io::stdout().lock();
+                let _ = writeln!(out, "READY");
+                let _ = out.flush();
+            }
+            LoggerEvent::Opened { path } => {
+                gate.update(|s| s.file_open = true);
+                tracing::info!("new trial file {}", path.display())
+            }
+            LoggerEvent::Finished(summary) => {
+                gate.update(|s| s.file_open = false);
+                print_summary("FINISHED", &summary)
+            }
+            LoggerEvent::Failed(e) => {
+                gate.update(|s| s.file_open = false);
+                // The footer could not be written (disk full at the end), or an earlier write
+                // failed: either way the file is incomplete, and the exit code says so.
+                all_complete = false;
+                tracing::error!("{}: the trial file is incomplete", e.error);
+                print_summary("FAILED", &e.summary);
+            }
+            LoggerEvent::WriteFailed(e) => {
+                all_complete = false;
+                tracing::error!("{e}; later messages of this trial are counted lost");
+            }
+            LoggerEvent::CreateFailed(e) => {
+                gate.update(|s| s.file_open = false);
+                all_complete = false;
+                tracing::error!("{e}; nothing is recorded until the next trial start");
+            }
+        });
+        gate.update(|s| s.done = true);
+        report
     })?;
     for channel in onav_logger::schema::Channel::ALL {
         let i = channel.index();

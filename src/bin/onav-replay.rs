@@ -1,6 +1,7 @@
 //! `onav-replay`: play, bench, resim and recover onav trial files (see the `onav_replay` docs).
 //!
 //! Exit codes: 0 success (resim: identical), 1 resim diverged, 2 an error (named on stderr).
+//! `play --check` only validates the flags and the source: `ok` and 0, or the refusal and 2.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -57,6 +58,10 @@ enum Cmd {
         /// connect first (iceoryx2 0.10 can lose what a new publisher sends before that).
         #[arg(long, default_value_t = 0.2)]
         lead_in: f64,
+        /// Only validate the flags and the source (it opens and is surveyed): print `ok`
+        /// (exit 0) or the refusal (exit 2); no bus.
+        #[arg(long)]
+        check: bool,
     },
     /// Benchmark the loop's timing on a trial against the bare timer and cyclictest.
     Bench {
@@ -166,6 +171,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             looped,
             rate_hz,
             lead_in,
+            check,
         } => {
             let kind = SourceKind::of(&source)?;
             let options = PlayOptions {
@@ -175,7 +181,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 looped,
             };
             options.validate()?;
+            if !(lead_in.is_finite() && lead_in >= 0.0) {
+                anyhow::bail!("--lead-in must be zero or positive seconds, got {lead_in}");
+            }
             let (frames, _) = survey(&source, rate_hz)?;
+            if check {
+                println!("ok");
+                return Ok(ExitCode::SUCCESS);
+            }
             let stop = stop_flag()?;
             let bus = Bus::open("onav-replay")?;
             let mut publisher = bus.mocap_publisher()?;
@@ -191,9 +204,6 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             // Timer slack 1 ns (the default 50 us would be the player's own lateness).
             let _ = apply_rt_settings(&RtSettings::default());
             println!("READY");
-            if !(lead_in.is_finite() && lead_in >= 0.0) {
-                anyhow::bail!("--lead-in must be zero or positive seconds, got {lead_in}");
-            }
             sleep_until_ns(monotonic_ns() + (lead_in * 1e9) as u64);
             let progress = bar(frames, "frames");
             let stats = play(

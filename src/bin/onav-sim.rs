@@ -1,4 +1,7 @@
-//! `onav-sim`: the virtual lab's command line (trial, grid, bifurcation); the work is in the `onav_sim` library.
+//! `onav-sim`: the virtual lab's command line (trial, grid, bifurcation, live); the work is in the `onav_sim` library.
+//!
+//! `onav-sim live CONFIG --check` only validates the `[sim]` table and its scenario: prints `ok` and
+//! exits 0, or prints the refusal (naming the field) and exits 2; it opens no bus and no socket.
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -57,6 +60,10 @@ enum Command {
         /// Override where frames go: `bus`, or `vicon-udp ADDR:PORT`.
         #[arg(long, num_args = 1..=2, value_names = ["KIND", "ADDR"])]
         emit: Option<Vec<String>>,
+        /// Only validate the table (and its scenario): print `ok` (exit 0) or the refusal
+        /// (exit 2); no bus, no socket.
+        #[arg(long)]
+        check: bool,
     },
     /// The pitchfork of the reduced opinion dynamics for b = 0 and b = 0.5 (the paper's Fig. 4a/4b).
     Bifurcation {
@@ -73,10 +80,41 @@ fn create(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    match main_inner() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("Error: {e:?}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn main_inner() -> Result<std::process::ExitCode> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Live { config, emit } => return live(&config, emit),
+        Command::Live {
+            config,
+            emit,
+            check: true,
+        } => {
+            let checked = live_config(&config, emit)
+                .and_then(|cfg| onav_sim::live::check(&cfg).map_err(anyhow::Error::from));
+            return Ok(match checked {
+                Ok(_) => {
+                    println!("ok");
+                    std::process::ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("onav-sim live: {e:#}");
+                    std::process::ExitCode::from(2)
+                }
+            })
+        }
+        Command::Live { config, emit, .. } => {
+            live(&config, emit)?;
+            return Ok(std::process::ExitCode::SUCCESS);
+        }
         Command::Trial { scenario, out } => {
             let scenario = Scenario::load(&scenario)?;
             let result = run_trial(&scenario)?;
@@ -148,14 +186,12 @@ fn main() -> Result<()> {
             );
         }
     }
-    Ok(())
+    Ok(std::process::ExitCode::SUCCESS)
 }
 
-fn live(config: &Path, emit: Option<Vec<String>>) -> Result<()> {
-    use onav_sim::live::{run, Emit, LiveConfig};
-    use std::io::Write;
-    use std::sync::atomic::{AtomicBool, Ordering};
-    use std::sync::Arc;
+/// The `[sim]` table (and its scenario) with `--emit` over it, validated.
+fn live_config(config: &Path, emit: Option<Vec<String>>) -> Result<onav_sim::live::LiveConfig> {
+    use onav_sim::live::{Emit, LiveConfig};
     let mut cfg = LiveConfig::load(config)?;
     match emit.as_deref() {
         None => {}
@@ -170,18 +206,30 @@ fn live(config: &Path, emit: Option<Vec<String>>) -> Result<()> {
             anyhow::bail!("--emit: expected `bus` or `vicon-udp ADDR:PORT`, got {other:?}")
         }
     }
+    Ok(cfg)
+}
+
+fn live(config: &Path, emit: Option<Vec<String>>) -> Result<()> {
+    use onav_sim::live::run;
+    use std::io::Write;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let cfg = live_config(config, emit)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
-            .context("installing the signal handler")?;
+            .context("installing the SIGINT/SIGTERM/SIGHUP handler")?;
     }
     let bus = onav_bus::ipc::Bus::open("onav-sim")?;
     let stats = run(&cfg, &bus, &stop, || {
-        println!("READY");
-        let _ = std::io::stdout().flush();
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "READY");
+        let _ = out.flush();
     })?;
-    eprintln!(
+    // The launcher may be gone (its pipe closed): the stop is done, whatever this write does.
+    let _ = writeln!(
+        std::io::stderr(),
         "onav-sim live: {} frames, {} commands, {} late frames, {} ticks without a fresh command, {} send errors",
         stats.frames, stats.commands, stats.late_frames, stats.command_timeouts, stats.send_errors
     );

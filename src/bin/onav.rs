@@ -1,11 +1,21 @@
 //! `onav`: start, supervise and stop the processes of a stack configuration (the body is
-//! `onav_launch::run`; this is its arguments, the Ctrl-C handler and the exit code).
+//! `onav_launch::run`; this is its arguments, the signal handler and the exit code).
+//!
+//! SIGINT (Ctrl-C), SIGTERM and SIGHUP each count as a stop request: the first stops the stack
+//! in order (the loop first, the logger last), the second is only noted, the third kills every
+//! process still running at once (see `onav_launch::run`). Exit codes: 0 the trial ran and
+//! the stack stopped in order (however the stop came), 1 a process failed or the stop was cut
+//! short, 2 a refused stack file or table (nothing was started, no file written).
+//!
+//! What the launcher says is written line by line (`[launcher] ...`) under the same lock as
+//! the children's forwarded lines, and a closed stdout (a hung-up terminal, a dropped ssh
+//! session) never stops it: the stop goes on in order.
 
-use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use onav_launch::run::{run, RunOptions};
+use onav_launch::run::{check_stack, run, Event, LaunchError, RunOptions, StopRequests};
+use onav_proc::{write_line, Forward};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -22,7 +32,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Start the processes of CONFIG (default: the embedded sim lab), supervise them, stop them at the end.
+    /// Start the processes of CONFIG (default: the embedded sim lab), supervise them, stop them at
+    /// the end. Ctrl-C (or SIGTERM, SIGHUP) stops them in order; a third one kills them at once.
     Run {
         /// The stack configuration (e.g. configs/sim.toml, configs/lab.toml); the embedded sim lab if omitted.
         config: Option<PathBuf>,
@@ -35,47 +46,92 @@ enum Cmd {
         /// How long to wait for each process's READY.
         #[arg(long, default_value_t = 20.0)]
         ready_timeout: f64,
+        /// Only check the stack file and every table (each by its own process's `--check`):
+        /// print `ok` (exit 0) or the refusal (exit 2); nothing is started, no file written.
+        #[arg(long)]
+        check: bool,
     },
     /// Print the embedded default configuration.
     ShowDefault,
 }
 
-fn main() -> Result<()> {
+/// Prints one of the launcher's events as a whole line; a failed write is let go.
+fn say(event: Event<'_>) {
+    let to = if event.is_warning() {
+        Forward::Stderr
+    } else {
+        Forward::Stdout
+    };
+    let _ = write_line(to, &format!("[launcher] {event}"));
+}
+
+/// The exit code of a failed run: 2 when nothing was started because of the configuration.
+fn failed(e: &LaunchError) -> ExitCode {
+    let _ = write_line(Forward::Stderr, &format!("onav: {e}"));
+    match e {
+        LaunchError::Config(_) | LaunchError::Check(_) | LaunchError::Duration(_) => {
+            ExitCode::from(2)
+        }
+        _ => ExitCode::FAILURE,
+    }
+}
+
+fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Cmd::ShowDefault => {
             print!("{}", onav_launch::EMBEDDED_SIM);
-            Ok(())
+            ExitCode::SUCCESS
         }
         Cmd::Run {
             config,
             duration,
             out,
             ready_timeout,
+            check,
         } => {
             let Ok(ready_timeout) = Duration::try_from_secs_f64(ready_timeout.max(0.1)) else {
-                bail!("--ready-timeout: {ready_timeout} is not a number of seconds");
+                let _ = write_line(
+                    Forward::Stderr,
+                    &format!("onav: --ready-timeout: {ready_timeout} is not a number of seconds"),
+                );
+                return ExitCode::from(2);
             };
-            let stopping = Arc::new(AtomicBool::new(false));
-            {
-                let stopping = stopping.clone();
-                ctrlc::set_handler(move || stopping.store(true, Ordering::SeqCst))
-                    .context("installing the Ctrl-C handler")?;
-            }
             let options = RunOptions {
                 config,
                 duration,
                 out,
                 ready_timeout,
             };
-            run(&options, &stopping, |event| {
-                if event.is_warning() {
-                    eprintln!("[launcher] {event}");
-                } else {
-                    println!("[launcher] {event}");
+            if check {
+                return match check_stack(&options, say) {
+                    Ok(()) => {
+                        let _ = write_line(Forward::Stdout, "ok");
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => failed(&e),
+                };
+            }
+            let requests = Arc::new(StopRequests::new());
+            {
+                let requests = Arc::clone(&requests);
+                // ctrlc's `termination` feature: SIGINT, SIGTERM and SIGHUP each call this (on
+                // ctrlc's own thread, not in the signal handler).
+                let installed = ctrlc::set_handler(move || {
+                    requests.request();
+                });
+                if let Err(e) = installed {
+                    let _ = write_line(
+                        Forward::Stderr,
+                        &format!("onav: installing the SIGINT/SIGTERM/SIGHUP handler: {e}"),
+                    );
+                    return ExitCode::FAILURE;
                 }
-            })?;
-            Ok(())
+            }
+            match run(&options, &requests, say) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => failed(&e),
+            }
         }
     }
 }
