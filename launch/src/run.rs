@@ -311,7 +311,10 @@ struct Prepared {
 
 /// Reads the stack, plans its processes and runs each table through its process's own
 /// `--check`; creates nothing outside the run's own folder.
-fn prepare(options: &RunOptions, report: &mut impl FnMut(Event<'_>)) -> Result<Prepared, LaunchError> {
+fn prepare(
+    options: &RunOptions,
+    report: &mut impl FnMut(Event<'_>),
+) -> Result<Prepared, LaunchError> {
     let run_dir = RunDir::create()?;
     let config_path = match &options.config {
         Some(p) => p.clone(),
@@ -363,7 +366,10 @@ fn prepare(options: &RunOptions, report: &mut impl FnMut(Event<'_>)) -> Result<P
 
 /// `onav run --check`: reads the stack and runs every table through its process's own
 /// `--check`, starting nothing and writing nothing (see [`run`]).
-pub fn check_stack(options: &RunOptions, mut report: impl FnMut(Event<'_>)) -> Result<(), LaunchError> {
+pub fn check_stack(
+    options: &RunOptions,
+    mut report: impl FnMut(Event<'_>),
+) -> Result<(), LaunchError> {
     prepare(options, &mut report).map(|_| ())
 }
 
@@ -539,11 +545,13 @@ pub fn stop_in_order(
     if order.is_empty() {
         return None;
     }
+    // The requests that began the stop: any later one is noted (or escalates).
+    let asked = requests.count();
+    let mut seen = asked.max(1);
     report(Event::Stopping {
         order: order.iter().map(|&i| running[i].spec.name).collect(),
-        asked: requests.count() > 0,
+        asked: asked > 0,
     });
-    let mut seen = requests.count().max(1);
     let mut codes = Vec::new();
     let mut escalated = None;
     for (at, &i) in order.iter().enumerate() {
@@ -563,17 +571,20 @@ pub fn stop_in_order(
             }
             StopOutcome::Escalate(why) => {
                 escalated = Some(why);
-                let rest = &order[at..];
-                for &j in rest {
+                let rest: Vec<usize> = order[at..]
+                    .iter()
+                    .copied()
+                    .filter(|&j| running[j].process.is_running())
+                    .collect();
+                // Every one of them at once, then each reaped.
+                for &j in &rest {
                     let _ = running[j].process.signal(libc::SIGKILL);
                 }
                 let killed = rest
                     .iter()
-                    .filter_map(|&j| {
-                        let r = &mut running[j];
-                        let was_running = r.process.is_running();
-                        let _ = r.process.kill();
-                        was_running.then_some(r.spec.name)
+                    .map(|&j| {
+                        let _ = running[j].process.kill();
+                        running[j].spec.name
                     })
                     .collect();
                 report(Event::Escalated { why, killed });
@@ -636,3 +647,147 @@ fn stop_one(
     }
 }
 
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
+mod tests {
+    use super::*;
+    use crate::plan::ProcessSpec;
+    use crate::supervise::{spawn, wait_ready};
+
+    /// A stand-in for a process of the stack: a shell that prints READY and sleeps; `deaf`
+    /// ignores SIGINT (only SIGKILL ends it).
+    fn stand_in(name: &'static str, deaf: bool) -> Running {
+        let script = if deaf {
+            "trap '' INT; echo READY; exec sleep 1000"
+        } else {
+            "echo READY; exec sleep 1000"
+        };
+        let spec = ProcessSpec {
+            name,
+            program: PathBuf::from("/bin/sh"),
+            args: vec!["-c".into(), script.into()],
+            restartable: false,
+        };
+        let mut r = spawn(&spec, &[]).unwrap();
+        assert!(wait_ready(&mut r, Duration::from_secs(20), &|| false).unwrap());
+        r
+    }
+
+    /// What the stop said, as text.
+    fn stop(
+        running: &mut [Running],
+        requests: &StopRequests,
+        bound: Duration,
+    ) -> (Option<&'static str>, Vec<String>) {
+        let mut said = Vec::new();
+        let escalated = stop_in_order(running, requests, bound, &mut |e| said.push(e.to_string()));
+        (escalated, said)
+    }
+
+    #[test]
+    fn the_stop_goes_in_order_and_kills_one_that_does_not_stop_within_its_grace() {
+        // Started in the start order; stopped loop, ingest, logger.
+        let mut running = [
+            stand_in("logger", false),
+            stand_in("ingest", true),
+            stand_in("loop", false),
+        ];
+        let requests = StopRequests::new();
+        requests.request();
+        let (escalated, said) = stop(&mut running, &requests, STOP_BOUND);
+        assert_eq!(escalated, None, "{said:?}");
+        let order: Vec<&str> = said
+            .iter()
+            .filter_map(|l| {
+                l.split_once(" stopped (")
+                    .map(|(n, _)| n)
+                    .or_else(|| l.split_once(" did not stop").map(|(n, _)| n))
+            })
+            .collect();
+        assert_eq!(order, ["loop", "ingest", "logger"], "{said:?}");
+        assert!(
+            said.iter()
+                .any(|l| l == "ingest did not stop within 5s: killed"),
+            "{said:?}"
+        );
+        assert!(running.iter_mut().all(|r| !r.process.is_running()));
+    }
+
+    #[test]
+    fn a_second_request_is_only_noted_and_a_third_kills_the_rest_at_once() {
+        let mut running = [stand_in("logger", false), stand_in("loop", true)];
+        let requests = StopRequests::new();
+        requests.request();
+        let mut said = Vec::new();
+        let started = Instant::now();
+        let escalated = stop_in_order(&mut running, &requests, STOP_BOUND, &mut |e| {
+            match &e {
+                // The second request once the stop began, the third once the second was noted.
+                Event::Stopping { .. } | Event::StillStopping { .. } => {
+                    requests.request();
+                }
+                _ => {}
+            }
+            said.push(e.to_string());
+        });
+        assert_eq!(escalated, Some("a third stop request"), "{said:?}");
+        assert_eq!(
+            said[1],
+            "still stopping in order (waiting for loop); stop once more to kill the rest at once"
+        );
+        assert_eq!(
+            said[2],
+            "a third stop request: killing the rest at once (SIGKILL): loop, logger"
+        );
+        // At once: the loop's grace did not run out first.
+        assert!(started.elapsed() < STOP_GRACE, "{:?}", started.elapsed());
+        assert!(running.iter_mut().all(|r| !r.process.is_running()));
+    }
+
+    #[test]
+    fn a_stop_longer_than_its_bound_kills_the_rest_at_once() {
+        let mut running = [stand_in("logger", false), stand_in("loop", true)];
+        let requests = StopRequests::new();
+        let (escalated, said) = stop(&mut running, &requests, Duration::from_millis(300));
+        assert_eq!(
+            escalated,
+            Some("the stop took longer than its bound"),
+            "{said:?}"
+        );
+        assert!(
+            said.iter()
+                .any(|l| l.ends_with("killing the rest at once (SIGKILL): loop, logger")),
+            "{said:?}"
+        );
+        assert!(running.iter_mut().all(|r| !r.process.is_running()));
+    }
+
+    #[test]
+    fn the_robots_systemd_unit_signals_the_launcher_alone_and_waits_longer_than_its_stop() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/onav.service");
+        let unit = std::fs::read_to_string(path).unwrap();
+        let values = |key: &str| -> Vec<String> {
+            unit.lines()
+                .filter_map(|l| l.trim().strip_prefix(key)?.strip_prefix('='))
+                .map(|v| v.trim().to_owned())
+                .collect()
+        };
+        assert_eq!(values("KillMode"), ["mixed"]);
+        assert_eq!(values("KillSignal"), ["SIGTERM"]);
+        assert_eq!(values("Restart"), ["no"]);
+        let timeout: u64 = values("TimeoutStopSec")[0].parse().unwrap();
+        assert!(
+            Duration::from_secs(timeout) > STOP_BOUND + STOP_GRACE,
+            "TimeoutStopSec={timeout} must outlast the launcher's own stop bound {STOP_BOUND:?}"
+        );
+        assert!(values("Environment")
+            .iter()
+            .any(|e| e.starts_with("ONAV_IOX_PREFIX=")));
+        assert!(!values("User").is_empty());
+        assert!(values("ExecStart")[0].contains(" run "));
+        assert!(
+            !unit.contains("[Install]"),
+            "the unit must not be enabled at boot"
+        );
+    }
+}
