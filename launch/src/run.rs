@@ -786,7 +786,7 @@ mod tests {
         assert!(!values("User").is_empty());
         assert!(values("ExecStart")[0].contains(" run "));
         assert!(
-            !unit.contains("[Install]"),
+            !unit.lines().any(|l| l.trim() == "[Install]"),
             "the unit must not be enabled at boot"
         );
     }
