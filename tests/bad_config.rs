@@ -1,7 +1,10 @@
 //! Bad configuration is refused at start, naming the field (docs/faults.md): table-driven
 //! over every field with a bound of every config the stack reads, each case run through the real
 //! binary (`onav-loop`, `onav-ingest`, `onav-sim live`, `onav-logger`, `onav run`), which must
-//! exit non-zero, never print READY, and name the field on stderr.
+//! exit non-zero, never print READY, and name the field on stderr; and through the same binary's
+//! `--check`, which must exit 2, naming the field, and open no bus (no iceoryx2 file under the
+//! test's prefix). A stack refused by `onav run` leaves nothing in its output folder: every
+//! table goes through its process's `--check` before anything starts.
 
 mod common;
 mod support;
@@ -38,13 +41,48 @@ fn refused(tool: &str, c: &Case, spec: Spec, prefix: &str) -> Option<String> {
             c.what
         ));
     }
-    if stdout.lines().any(|l| l.trim() == "READY") {
-        return Some(format!("{tool}: {}: printed READY before refusing", c.what));
+    if stdout.lines().any(|l| l.trim() == "READY" || l.trim() == "ok") {
+        return Some(format!(
+            "{tool}: {}: printed READY or ok before refusing",
+            c.what
+        ));
     }
     if !stderr.contains(c.names) {
         return Some(format!(
             "{tool}: {}: stderr does not name {:?}:\n{stderr}",
             c.what, c.names
+        ));
+    }
+    None
+}
+
+/// Runs `spec` with `--check` added, bounded: it must exit 2, refusing as `c` says, under a
+/// prefix of its own that must stay empty (no bus opened).
+fn refused_by_check(tool: &str, c: &Case, spec: Spec) -> Option<String> {
+    let prefix = Prefix::unique("check");
+    let mut p = Proc::start(spec.arg("--check"), prefix.as_str());
+    let status = p.wait_exit(Duration::from_secs(20));
+    let stderr = p.stderr().text();
+    if status.code() != Some(2) {
+        return Some(format!(
+            "{tool} --check: {}: exit {status}, not 2\n{stderr}",
+            c.what
+        ));
+    }
+    if p.stdout().all().iter().any(|l| l.trim() == "ok") {
+        return Some(format!("{tool} --check: {}: printed ok", c.what));
+    }
+    if !stderr.contains(c.names) {
+        return Some(format!(
+            "{tool} --check: {}: stderr does not name {:?}:\n{stderr}",
+            c.what, c.names
+        ));
+    }
+    let files = prefix.files();
+    if !files.is_empty() {
+        return Some(format!(
+            "{tool} --check: {}: opened the bus: {files:?}",
+            c.what
         ));
     }
     None
@@ -174,6 +212,7 @@ fn every_bounded_field_of_the_loop_config_is_refused_by_name() {
         let path = write_file(dir.path(), &format!("loop{i}.toml"), &c.text);
         let spec =
             Spec::new("onav-loop", bin("onav-loop")).args(["--config", &path, "--duration", "0.2"]);
+        failures.extend(refused_by_check("onav-loop", c, spec.clone()));
         failures.extend(refused("onav-loop", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
@@ -245,6 +284,7 @@ fn every_bounded_field_of_the_ingest_config_is_refused_by_name() {
     for (i, c) in cases.iter().enumerate() {
         let path = write_file(dir.path(), &format!("ingest{i}.toml"), &c.text);
         let spec = Spec::new("onav-ingest", bin("onav-ingest")).args(["--config", &path]);
+        failures.extend(refused_by_check("onav-ingest", c, spec.clone()));
         failures.extend(refused("onav-ingest", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
@@ -294,6 +334,7 @@ fn every_bounded_field_of_the_sim_live_config_is_refused_by_name() {
     for (i, c) in cases.iter().enumerate() {
         let path = write_file(dir.path(), &format!("sim{i}.toml"), &c.text);
         let spec = Spec::new("onav-sim", bin("onav-sim")).args(["live", &path]);
+        failures.extend(refused_by_check("onav-sim live", c, spec.clone()));
         failures.extend(refused("onav-sim live", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
@@ -362,6 +403,7 @@ fn every_bounded_logger_flag_is_refused_by_name() {
         let spec = Spec::new("onav-logger", bin("onav-logger"))
             .args(["--out", &out])
             .args(c.text.split(' '));
+        failures.extend(refused_by_check("onav-logger", c, spec.clone()));
         failures.extend(refused("onav-logger", c, spec, prefix.as_str()));
     }
     check_all(failures, cases.len());
@@ -445,22 +487,73 @@ fn every_bounded_field_of_the_stack_file_is_refused_by_the_launcher_by_name() {
             "--duration",
         ),
     ];
-    let out = dir.path().join("trials").to_string_lossy().into_owned();
     let mut failures = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         let path = write_file(dir.path(), &format!("stack{i}.toml"), &c.text);
+        // Each case's own output folder: nothing may appear in it.
+        let out = dir.path().join(format!("trials{i}"));
+        let out_text = out.to_string_lossy().into_owned();
         let mut spec = Spec::new("onav", bin("onav")).args([
             "run",
             &path,
             "--out",
-            &out,
+            &out_text,
             "--ready-timeout",
             "10",
         ]);
         if c.what == "duration negative" {
             spec = spec.arg("--duration=-1");
         }
+        failures.extend(refused_by_check("onav run", c, spec.clone()));
         failures.extend(refused("onav run", c, spec, prefix.as_str()));
+        let left: Vec<_> = std::fs::read_dir(&out)
+            .map(|d| d.flatten().map(|e| e.path()).collect())
+            .unwrap_or_default();
+        if !left.is_empty() {
+            failures.push(format!("onav run: {}: left {left:?}", c.what));
+        }
     }
     check_all(failures, cases.len());
+    let files = prefix.files();
+    assert!(
+        files.iter().all(|f| f.to_string_lossy().ends_with(".global_mgmt")),
+        "a refused stack started processes on the bus: {files:?}"
+    );
+}
+
+#[test]
+fn every_shipped_stack_and_each_of_its_tables_passes_check_with_no_bus_and_no_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for stack in ["sim.toml", "sim-ros2.toml", "lab.toml", "lab-vrpn.toml"] {
+        let prefix = Prefix::unique("checkok");
+        let out = dir.path().join(stack);
+        let config = common::root().join("configs").join(stack);
+        let ran = common::run_bounded(
+            &bin("onav"),
+            &[
+                "run",
+                &config.to_string_lossy(),
+                "--out",
+                &out.to_string_lossy(),
+                "--check",
+            ],
+            &[("ONAV_IOX_PREFIX", prefix.as_str())],
+            Duration::from_secs(60),
+        );
+        assert!(
+            ran.status.success(),
+            "{stack}: {}\n{}{}",
+            ran.status,
+            ran.stdout,
+            ran.stderr
+        );
+        assert!(ran.stdout.lines().any(|l| l == "ok"), "{stack}: {}", ran.stdout);
+        assert!(
+            ran.stdout.contains("[launcher] tables checked: logger, loop"),
+            "{stack}: {}",
+            ran.stdout
+        );
+        assert!(!out.exists(), "{stack}: --check made {}", out.display());
+        assert_eq!(prefix.files(), Vec::<std::path::PathBuf>::new(), "{stack}");
+    }
 }
