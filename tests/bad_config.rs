@@ -41,7 +41,10 @@ fn refused(tool: &str, c: &Case, spec: Spec, prefix: &str) -> Option<String> {
             c.what
         ));
     }
-    if stdout.lines().any(|l| l.trim() == "READY" || l.trim() == "ok") {
+    if stdout
+        .lines()
+        .any(|l| l.trim() == "READY" || l.trim() == "ok")
+    {
         return Some(format!(
             "{tool}: {}: printed READY or ok before refusing",
             c.what
@@ -516,7 +519,9 @@ fn every_bounded_field_of_the_stack_file_is_refused_by_the_launcher_by_name() {
     check_all(failures, cases.len());
     let files = prefix.files();
     assert!(
-        files.iter().all(|f| f.to_string_lossy().ends_with(".global_mgmt")),
+        files
+            .iter()
+            .all(|f| f.to_string_lossy().ends_with(".global_mgmt")),
         "a refused stack started processes on the bus: {files:?}"
     );
 }
@@ -547,9 +552,14 @@ fn every_shipped_stack_and_each_of_its_tables_passes_check_with_no_bus_and_no_fi
             ran.stdout,
             ran.stderr
         );
-        assert!(ran.stdout.lines().any(|l| l == "ok"), "{stack}: {}", ran.stdout);
         assert!(
-            ran.stdout.contains("[launcher] tables checked: logger, loop"),
+            ran.stdout.lines().any(|l| l == "ok"),
+            "{stack}: {}",
+            ran.stdout
+        );
+        assert!(
+            ran.stdout
+                .contains("[launcher] tables checked: logger, loop"),
             "{stack}: {}",
             ran.stdout
         );

@@ -97,14 +97,21 @@ impl Drill {
                 .iter()
                 .any(|c| mode(c) == DriveMode::Run && c.v > 0.0)
         });
-        assert!(driving, "the loop never drove: {:?}", self.probe.cmds.last());
+        assert!(
+            driving,
+            "the loop never drove: {:?}",
+            self.probe.cmds.last()
+        );
     }
 
     /// Feeds frames until the loop exits (bounded), then takes in everything it published.
     fn until_exit(&mut self) -> std::process::ExitStatus {
         let end = Instant::now() + WAIT;
         while self.onav_loop.try_wait().is_none() {
-            assert!(Instant::now() < end, "the loop did not exit within {WAIT:?}");
+            assert!(
+                Instant::now() < end,
+                "the loop did not exit within {WAIT:?}"
+            );
             self.feed_until(|_| false);
         }
         let status = self.onav_loop.wait_exit(WAIT);
@@ -172,10 +179,14 @@ fn the_end_of_the_duration_and_the_arrival_stop_the_loop_with_zero_and_a_stop_ev
     drill.assert_zero_and_stop("duration elapsed", "--duration");
 
     // The robot stands within the goal radius: arrived at once, stopped 0.2 s later.
-    let config = "rate_hz = 100.0\nrobot = \"jackal\"\ngoal = [0.1, 0.0]\nstop_after_arrival_s = 0.2\n";
+    let config =
+        "rate_hz = 100.0\nrobot = \"jackal\"\ngoal = [0.1, 0.0]\nstop_after_arrival_s = 0.2\n";
     let mut drill = Drill::start("arrival", config, &[], &[]);
     assert!(drill.until_exit().success());
-    assert!(!drill.probe.events_of(TrialEventKind::GoalReached).is_empty());
+    assert!(!drill
+        .probe
+        .events_of(TrialEventKind::GoalReached)
+        .is_empty());
     drill.assert_zero_and_stop("goal reached", "arrival");
 }
 
@@ -243,7 +254,10 @@ fn failed_telemetry_event_and_input_operations_are_counted_and_the_loop_drives_o
                 .last()
                 .is_some_and(|c| c.tick > 80 && mode(c) == DriveMode::Run && c.v > 0.0)
         });
-        assert!(later, "{fault}: the loop did not drive on past the failures");
+        assert!(
+            later,
+            "{fault}: the loop did not drive on past the failures"
+        );
         if fault.starts_with("input") {
             // Without fresh frames for 400 ms the watchdog tripped, and the loop recovered.
             assert!(
@@ -275,12 +289,7 @@ fn failed_telemetry_event_and_input_operations_are_counted_and_the_loop_drives_o
 fn a_failed_wait_on_the_frames_is_counted_and_the_frame_triggered_loop_ticks_on() {
     let _stack = stack_lock();
     let config = loop_toml(100.0, "mode = \"frame-triggered\"\n");
-    let mut drill = Drill::start(
-        "wait",
-        &config,
-        &[],
-        &[("ONAV_LOOP_FAULT", "wait@30x20")],
-    );
+    let mut drill = Drill::start("wait", &config, &[], &[("ONAV_LOOP_FAULT", "wait@30x20")]);
     drill.until_driving();
     let later = drill.feed_until(|p| p.cmds.last().is_some_and(|c| c.tick > 80));
     assert!(later, "the loop did not tick on past the failed waits");

@@ -143,7 +143,12 @@ impl OnTerminal {
             assert_eq!(rc, 0, "{}", os_error("fcntl FD_CLOEXEC"));
         }
         // SAFETY: openpty just made both descriptors; each is owned once from here on.
-        let (master, slave) = unsafe { (OwnedFd::from_raw_fd(master_fd), OwnedFd::from_raw_fd(slave_fd)) };
+        let (master, slave) = unsafe {
+            (
+                OwnedFd::from_raw_fd(master_fd),
+                OwnedFd::from_raw_fd(slave_fd),
+            )
+        };
         let mut command = Command::new(bin("onav"));
         command
             .args(args)
@@ -306,7 +311,11 @@ impl Launcher {
 
     fn signal(&self, signal: libc::c_int) {
         // SAFETY: kill(2) with our own, not yet reaped child's pid and a signal number.
-        assert_eq!(unsafe { libc::kill(self.pid(), signal) }, 0, "kill {signal}");
+        assert_eq!(
+            unsafe { libc::kill(self.pid(), signal) },
+            0,
+            "kill {signal}"
+        );
     }
 
     /// Waits (bounded) for it to exit.
@@ -444,7 +453,9 @@ impl Peer {
     fn finish(mut self) -> Vec<(f64, f64, bool)> {
         self.0.close_stdin();
         self.0
-            .wait_stdout_line(WAIT, |l| peer_event(l).is_some_and(|v| v["event"] == "exit"))
+            .wait_stdout_line(WAIT, |l| {
+                peer_event(l).is_some_and(|v| v["event"] == "exit")
+            })
             .expect("the peer exits");
         let _ = self.0.wait_exit(WAIT);
         self.twists()
@@ -503,7 +514,12 @@ fn check_log(report: &Value, what: &str) {
     );
     let reason: Vec<u8> = stop["reason"]
         .as_array()
-        .map(|b| b.iter().filter_map(|x| x.as_u64()).map(|x| x as u8).collect())
+        .map(|b| {
+            b.iter()
+                .filter_map(|x| x.as_u64())
+                .map(|x| x as u8)
+                .collect()
+        })
         .unwrap_or_else(|| stop["reason"].as_str().unwrap_or("").as_bytes().to_vec());
     assert!(
         reason.starts_with(b"signal"),
@@ -575,7 +591,9 @@ fn drill(path: StopPath, ros2: bool) {
             };
             t.type_in(b"\x03");
             // The terminal echoes the Ctrl-C as `^C` before the launcher's line.
-            let stopping = t.lines.wait_for(WAIT, &|l| l.contains("[launcher] stopping in order"));
+            let stopping = t
+                .lines
+                .wait_for(WAIT, &|l| l.contains("[launcher] stopping in order"));
             assert!(
                 stopping.is_some(),
                 "{what}: the launcher did not start stopping (exit {:?}):\n{}",
@@ -594,7 +612,11 @@ fn drill(path: StopPath, ros2: bool) {
         StopPath::GroupTerm => {
             let pgid = launcher.pid();
             // SAFETY: kill(2) of the launcher's own group (it leads it), a signal number.
-            assert_eq!(unsafe { libc::kill(-pgid, libc::SIGTERM) }, 0, "kill -TERM -- -{pgid}");
+            assert_eq!(
+                unsafe { libc::kill(-pgid, libc::SIGTERM) },
+                0,
+                "kill -TERM -- -{pgid}"
+            );
         }
         StopPath::Hup => launcher.signal(libc::SIGHUP),
         StopPath::Kill9 => launcher.signal(libc::SIGKILL),
@@ -614,8 +636,10 @@ fn drill(path: StopPath, ros2: bool) {
     // Nothing of the stack runs any more.
     let end = Instant::now() + STOP_WAIT;
     loop {
-        let running: Vec<&(String, libc::pid_t)> =
-            pids.iter().filter(|(_, pid)| !no_longer_runs(*pid)).collect();
+        let running: Vec<&(String, libc::pid_t)> = pids
+            .iter()
+            .filter(|(_, pid)| !no_longer_runs(*pid))
+            .collect();
         if running.is_empty() {
             break;
         }
@@ -646,9 +670,16 @@ fn drill(path: StopPath, ros2: bool) {
         } else {
             &["loop", "ingest", "sim", "logger"]
         };
-        assert_eq!(order, in_order, "{what}: the stop order:\n{}", said.join("\n"));
+        assert_eq!(
+            order,
+            in_order,
+            "{what}: the stop order:\n{}",
+            said.join("\n")
+        );
         assert!(
-            !said.iter().any(|l| l.contains("killing the rest") || l.contains(": killed")),
+            !said
+                .iter()
+                .any(|l| l.contains("killing the rest") || l.contains(": killed")),
             "{what}: a process was killed:\n{}",
             said.join("\n")
         );
@@ -687,7 +718,10 @@ fn drill(path: StopPath, ros2: bool) {
             "{what}: the peer heard no moving Twist"
         );
         let last = twists.last().expect("a twist");
-        assert!(last.2, "{what}: the peer's last Twist is not zero: {last:?}");
+        assert!(
+            last.2,
+            "{what}: the peer's last Twist is not zero: {last:?}"
+        );
     }
     eprintln!(
         "{what}: stopped in order; the log ends with zero and the Stop; nothing left running"

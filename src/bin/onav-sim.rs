@@ -109,7 +109,7 @@ fn main_inner() -> Result<std::process::ExitCode> {
                     eprintln!("onav-sim live: {e:#}");
                     std::process::ExitCode::from(2)
                 }
-            })
+            });
         }
         Command::Live { config, emit, .. } => {
             live(&config, emit)?;

@@ -163,7 +163,10 @@ mod tests {
         assert!(f.at(Point::Event, 1).is_none());
         assert!(f.at(Point::Event, 9).is_some());
         assert!(f.at(Point::Event, 9).is_none());
-        assert!(Fault::parse("command@0").unwrap().at(Point::Command, 0).is_some());
+        assert!(Fault::parse("command@0")
+            .unwrap()
+            .at(Point::Command, 0)
+            .is_some());
         for bad in ["", "panic", "panic@", "oops@1", "state@1x", "state@-1"] {
             assert!(Fault::parse(bad).is_err(), "{bad}");
         }
