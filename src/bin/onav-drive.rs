@@ -46,6 +46,9 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG)),
         )
         .with_writer(std::io::stderr)
+        // A closed stderr (the launcher gone) must not panic the process in the middle of its
+        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
+        .log_internal_errors(false)
         .init();
     let args = Args::parse();
     if args.check {
@@ -55,7 +58,7 @@ fn main() -> ExitCode {
                 ExitCode::SUCCESS
             }
             Err(e) => {
-                eprintln!("onav-drive: {e:#}");
+                let _ = writeln!(std::io::stderr(), "onav-drive: {e:#}");
                 ExitCode::from(2)
             }
         };
@@ -63,7 +66,7 @@ fn main() -> ExitCode {
     match main_inner(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("onav-drive: {e:#}");
+            let _ = writeln!(std::io::stderr(), "onav-drive: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -57,6 +57,9 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // A closed stderr (the launcher gone) must not panic the process in the middle of its
+        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
+        .log_internal_errors(false)
         .init();
     let args = Args::parse();
     if args.check {
@@ -66,7 +69,7 @@ fn main() -> ExitCode {
                 ExitCode::SUCCESS
             }
             Err(e) => {
-                eprintln!("onav-ingest: {e:#}");
+                let _ = writeln!(std::io::stderr(), "onav-ingest: {e:#}");
                 ExitCode::from(2)
             }
         };
@@ -74,7 +77,7 @@ fn main() -> ExitCode {
     match main_inner(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("onav-ingest: {e:#}");
+            let _ = writeln!(std::io::stderr(), "onav-ingest: {e:#}");
             ExitCode::FAILURE
         }
     }

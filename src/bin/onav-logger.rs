@@ -121,10 +121,11 @@ impl Gate {
         while !state.done && state.file_open && state.signals < 2 {
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() {
+                stop.store(true, Ordering::Relaxed);
                 tracing::warn!(
                     "no Stop event within {await_stop:?} of the stop signal: finishing the trial file"
                 );
-                break;
+                return;
             }
             state = self
                 .changed
@@ -161,6 +162,9 @@ fn main() -> std::process::ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // A closed stderr (the launcher gone) must not panic the process in the middle of its
+        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
+        .log_internal_errors(false)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
     let args = Args::parse();
@@ -171,7 +175,7 @@ fn main() -> std::process::ExitCode {
                 std::process::ExitCode::SUCCESS
             }
             Err(e) => {
-                eprintln!("onav-logger: {}", error_text(&e));
+                let _ = writeln!(std::io::stderr(), "onav-logger: {}", error_text(&e));
                 std::process::ExitCode::from(2)
             }
         };
@@ -180,7 +184,7 @@ fn main() -> std::process::ExitCode {
         Ok(true) => std::process::ExitCode::SUCCESS,
         Ok(false) => std::process::ExitCode::from(2),
         Err(e) => {
-            eprintln!("onav-logger: {}", error_text(&e));
+            let _ = writeln!(std::io::stderr(), "onav-logger: {}", error_text(&e));
             std::process::ExitCode::from(1)
         }
     }

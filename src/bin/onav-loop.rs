@@ -85,7 +85,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let ran = live.run(&stop, duration);
     let faults = live.faults();
     if !faults.is_empty() {
-        eprintln!("onav-loop: loop bus faults: {faults}");
+        let _ = writeln!(std::io::stderr(), "onav-loop: loop bus faults: {faults}");
     }
     let reason = ran?;
     // The launcher may be gone (its pipe closed): the stop is done, whatever this write does.
@@ -101,6 +101,9 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // A closed stderr (the launcher gone) must not panic the process in the middle of its
+        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
+        .log_internal_errors(false)
         .init();
     let args = Args::parse();
     if args.check {
@@ -110,7 +113,7 @@ fn main() -> ExitCode {
                 ExitCode::SUCCESS
             }
             Err(e) => {
-                eprintln!("onav-loop: {e:#}");
+                let _ = writeln!(std::io::stderr(), "onav-loop: {e:#}");
                 ExitCode::from(2)
             }
         };
@@ -118,7 +121,7 @@ fn main() -> ExitCode {
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("onav-loop: {e:#}");
+            let _ = writeln!(std::io::stderr(), "onav-loop: {e:#}");
             ExitCode::FAILURE
         }
     }
