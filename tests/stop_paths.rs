@@ -487,8 +487,8 @@ fn number(v: &Value) -> f64 {
 }
 
 /// What the log must show: commands that drove, the last one zero, a Stop of the loop's as the
-/// last event.
-fn check_log(report: &Value, what: &str) {
+/// last event. Returns a line saying what it showed.
+fn check_log(report: &Value, what: &str) -> String {
     let channels = &report["channels"];
     let cmds = channels["/onav/robot/cmd"]["messages"]
         .as_array()
@@ -501,7 +501,9 @@ fn check_log(report: &Value, what: &str) {
     assert_eq!(
         (number(&last["v"]), number(&last["omega"])),
         (0.0, 0.0),
-        "{what}: the last command in the log is not zero: {last}"
+        "{what}: the last command in the log is not zero: {last}\nthe last commands: {:?}\nthe events: {}",
+        &cmds[cmds.len().saturating_sub(3)..],
+        channels["/onav/trial/events"]
     );
     let events = channels["/onav/trial/events"]["messages"]
         .as_array()
@@ -531,6 +533,17 @@ fn check_log(report: &Value, what: &str) {
         number(&last["stamp_ns"]) as u64 <= stop_ns,
         "{what}: a command after the Stop"
     );
+    let moving = cmds.iter().filter(|c| number(&c["v"]) > 0.0).count();
+    format!(
+        "{} commands ({moving} moving), the last at tick {} v={} omega={}; the last event a Stop \
+         ({:?}) at tick {}",
+        cmds.len(),
+        last["tick"],
+        number(&last["v"]),
+        number(&last["omega"]),
+        String::from_utf8_lossy(&reason).trim_end_matches('\0'),
+        stop["tick"]
+    )
 }
 
 /// Runs the stack (`ros2`: with the drive and a DDS peer), stops it by `path` while the robot
@@ -699,7 +712,7 @@ fn drill(path: StopPath, ros2: bool) {
         cmds,
         "{what}: the file has no footer (no summary)"
     );
-    check_log(&report, &what);
+    let mut showed = check_log(&report, &what);
     if path == StopPath::Kill9 {
         let streamed = read_mcap_with_python(&files[0], &["--stream", "--all"]);
         assert!(
@@ -708,6 +721,7 @@ fn drill(path: StopPath, ros2: bool) {
             streamed["error"]
         );
         check_log(&streamed, &format!("{what}, streamed"));
+        showed.push_str("; streams to its end");
     }
 
     // The robot's last word: zero.
@@ -722,9 +736,27 @@ fn drill(path: StopPath, ros2: bool) {
             last.2,
             "{what}: the peer's last Twist is not zero: {last:?}"
         );
+        let zeros_at_end = twists.iter().rev().take_while(|t| t.2).count();
+        showed.push_str(&format!(
+            "; peer: {} Twists, the last {zeros_at_end} zero",
+            twists.len()
+        ));
     }
+    let order: Vec<&str> = said
+        .iter()
+        .filter_map(|l| {
+            let rest = l.strip_prefix("[launcher] ")?;
+            rest.split_once(" stopped (").map(|(n, _)| n)
+        })
+        .collect();
+    let order = if order.is_empty() {
+        "(its output gone)".to_owned()
+    } else {
+        order.join(" > ")
+    };
     eprintln!(
-        "{what}: stopped in order; the log ends with zero and the Stop; nothing left running"
+        "STOP {what}: launcher {status}; stopped {order}; log: {showed}; footer; \
+         nothing left running, no node, no shared memory"
     );
 }
 

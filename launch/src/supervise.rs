@@ -12,7 +12,9 @@
 //! Why the parent-death signal (SIGTERM, which every process of the stack takes as a stop): a
 //! launcher killed with SIGKILL cannot stop anything; the kernel then sends each child SIGTERM,
 //! so the loop still commands zero and publishes its Stop, the logger still finishes its file
-//! (waiting, bounded, for that Stop: `--await-stop`), and nothing runs on.
+//! (waiting, bounded, for that Stop: `--await-stop`), and nothing runs on. The kernel may send
+//! it more than once (again each time the dying launcher's orphans pass from one of its threads
+//! to the next): every process takes the repeats as the same one stop.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

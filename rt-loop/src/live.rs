@@ -597,12 +597,18 @@ impl<S: Service> LiveLoop<S> {
         self.core.arrived
     }
 
-    /// Commands zero (hold) and publishes the Stop event with `reason`: both are tried; a
-    /// failed zero is the error returned, a failed event is counted.
+    /// Commands zero (hold) and, one period later, publishes the Stop event with `reason`:
+    /// both are tried; a failed zero is the error returned, a failed event is counted.
+    ///
+    /// Why the period between them: the logger takes each service's samples in turn (frames,
+    /// commands, states, timings, events) and finishes the trial file at the Stop; a Stop
+    /// published right behind the zero can be taken in the same pass as the zero, after the
+    /// commands were taken, and would close the file without the zero in it.
     pub fn stop(&mut self, reason: &str) -> Result<(), LoopError> {
         let mut command = DriveCommand::zero(DriveMode::Hold);
         command.tick = self.tick;
         let zero = self.cmd.publish(&mut command);
+        sleep_until_ns(monotonic_ns().saturating_add(self.period_ns));
         self.event(TrialEventKind::Stop, reason);
         zero?;
         Ok(())

@@ -16,9 +16,10 @@
 //!
 //! `--await-stop S`: asked to stop (SIGINT, SIGTERM, SIGHUP) while a trial file is open, keep
 //! recording up to S seconds for the loop's Stop event, which finishes the file, then finish
-//! it anyway; a second signal finishes at once. The launcher sets it: when the launcher is
-//! killed, the kernel sends every process of the stack SIGTERM at once, and the file must
-//! still end with the loop's zero command and its Stop.
+//! it anyway. The launcher sets it: when the launcher is killed, the kernel sends every process
+//! of the stack SIGTERM at once, and the file must still end with the loop's zero command and
+//! its Stop. More signals change nothing: the kernel sends the parent-death signal again each
+//! time the dying launcher's orphans pass from one of its threads to the next.
 //!
 //! `--check` only validates the table, the flags and the `--config` file: prints `ok` and exits
 //! 0, or prints the refusal (naming the field or flag) and exits 2; it opens no bus and creates
@@ -106,9 +107,8 @@ impl Gate {
         self.changed.notify_all();
     }
 
-    /// Sets `stop` once a signal came and (with `await_stop`) no trial file is open any more,
-    /// a second signal came, or `await_stop` passed since the first; returns when the logger is
-    /// done.
+    /// Sets `stop` once a signal came and (with `await_stop`) no trial file is open any more or
+    /// `await_stop` passed since the first signal; returns when the logger is done.
     fn stop_when_due(&self, stop: &AtomicBool, await_stop: Duration) {
         let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         while state.signals == 0 && !state.done {
@@ -118,7 +118,7 @@ impl Gate {
                 .unwrap_or_else(PoisonError::into_inner);
         }
         let end = Instant::now() + await_stop;
-        while !state.done && state.file_open && state.signals < 2 {
+        while !state.done && state.file_open {
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 stop.store(true, Ordering::Relaxed);
