@@ -373,6 +373,17 @@ fn no_longer_runs(pid: libc::pid_t) -> bool {
     false
 }
 
+/// The process group of `pid` (`/proc/PID/stat`, the fifth field).
+fn process_group(pid: libc::pid_t) -> libc::pid_t {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("/proc/PID/stat");
+    let (_, after_name) = stat.rsplit_once(") ").expect("stat");
+    after_name
+        .split_whitespace()
+        .nth(2)
+        .and_then(|g| g.parse().ok())
+        .expect("pgrp")
+}
+
 /// The iceoryx2 nodes under `prefix` (alive or not).
 fn nodes_under(prefix: &str) -> Vec<String> {
     use iceoryx2::prelude::*;
@@ -585,6 +596,16 @@ fn drill(path: StopPath, ros2: bool) {
         &["logger", "loop", "ingest", "sim"]
     };
     assert_eq!(names, expected, "{what}: the processes started");
+    // Each in a process group of its own: neither a terminal's Ctrl-C nor a group's SIGTERM
+    // reaches it but through the launcher.
+    let launcher_group = process_group(launcher.pid());
+    for (name, pid) in &pids {
+        let group = process_group(*pid);
+        assert!(
+            group == *pid && group != launcher_group,
+            "{what}: {name} (pid {pid}) is in process group {group}, the launcher's is {launcher_group}"
+        );
+    }
 
     // The robot drives (and the peer hears it) before the stop comes.
     {
@@ -690,10 +711,10 @@ fn drill(path: StopPath, ros2: bool) {
             said.join("\n")
         );
         assert!(
-            !said
-                .iter()
-                .any(|l| l.contains("killing the rest") || l.contains(": killed")),
-            "{what}: a process was killed:\n{}",
+            !said.iter().any(|l| l.contains("killing the rest")
+                || l.contains(": killed")
+                || l.contains("had exited before its turn")),
+            "{what}: a process was killed, or not stopped in its turn:\n{}",
             said.join("\n")
         );
         if path == StopPath::CtrlC {

@@ -164,6 +164,9 @@ pub enum Event<'a> {
         name: &'a str,
         /// How it ended.
         status: ExitStatus,
+        /// It had exited before its turn came (by itself, or on a signal that was not the
+        /// launcher's), so it was not stopped in order.
+        before_its_turn: bool,
     },
     /// A process did not stop within the grace period and was killed.
     Killed {
@@ -229,7 +232,16 @@ impl fmt::Display for Event<'_> {
                 f,
                 "still stopping in order (waiting for {waiting_for}); stop once more to kill the rest at once"
             ),
-            Event::Stopped { name, status } => write!(f, "{name} stopped ({status})"),
+            Event::Stopped {
+                name,
+                status,
+                before_its_turn: false,
+            } => write!(f, "{name} stopped ({status})"),
+            Event::Stopped {
+                name,
+                status,
+                before_its_turn: true,
+            } => write!(f, "{name} had exited before its turn ({status})"),
             Event::Killed { name, grace } => {
                 write!(f, "{name} did not stop within {grace:?}: killed")
             }
@@ -511,8 +523,8 @@ fn supervise(
 
 /// How one process's stop ended.
 enum StopOutcome {
-    /// It exited (by itself, or after SIGINT).
-    Exited(ExitStatus),
+    /// It exited: after the launcher's SIGINT (false), or before its turn came (true).
+    Exited(ExitStatus, bool),
     /// Its grace passed: killed.
     Killed(ExitStatus),
     /// The whole stop is escalated: this one and the rest are to be killed at once.
@@ -558,8 +570,12 @@ pub fn stop_in_order(
         let r = &mut running[i];
         let name = r.spec.name;
         match stop_one(r, requests, &mut seen, end, report) {
-            StopOutcome::Exited(status) => {
-                report(Event::Stopped { name, status });
+            StopOutcome::Exited(status, before_its_turn) => {
+                report(Event::Stopped {
+                    name,
+                    status,
+                    before_its_turn,
+                });
                 codes.push((name, status.code()));
             }
             StopOutcome::Killed(status) => {
@@ -614,7 +630,7 @@ fn stop_one(
         Err(_) => StopOutcome::Escalate("a process could not be killed"),
     };
     match r.process.try_wait() {
-        Ok(Some(status)) => return StopOutcome::Exited(status),
+        Ok(Some(status)) => return StopOutcome::Exited(status, true),
         Ok(None) => {}
         Err(_) => return killed(r),
     }
@@ -623,7 +639,7 @@ fn stop_one(
     let grace_end = Instant::now() + STOP_GRACE;
     loop {
         match r.process.wait_exit(STOP_POLL) {
-            Ok(status) => return StopOutcome::Exited(status),
+            Ok(status) => return StopOutcome::Exited(status, false),
             Err(WaitError::TimedOut { .. }) => {}
             Err(WaitError::Wait { .. }) => return killed(r),
         }
