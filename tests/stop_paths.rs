@@ -577,10 +577,17 @@ fn drill(path: StopPath, ros2: bool) {
     };
     let out = dir.path().join("trials");
     let (config_text, out_text) = (config.to_string_lossy(), out.to_string_lossy());
+    // The launcher's run folder (its process tables) in the test's own folder: a launcher
+    // killed with SIGKILL cannot remove it.
+    let tmp = dir.path().to_string_lossy().into_owned();
     let mut launcher = Launcher::start(
         path.on_a_terminal(),
         &["run", &config_text, "--duration", "60", "--out", &out_text],
-        &[("ONAV_IOX_PREFIX", prefix.as_str()), ("NO_COLOR", "1")],
+        &[
+            ("ONAV_IOX_PREFIX", prefix.as_str()),
+            ("NO_COLOR", "1"),
+            ("TMPDIR", &tmp),
+        ],
     );
     let started = launcher.wait_line(START_WAIT, |l| l.starts_with("[launcher] sim ready"));
     assert!(
