@@ -42,7 +42,7 @@ use onav_nav::law::{Human, RobotPose};
 use onav_nav::observe::{ObserveError, Observer, NO_HUMANS};
 use onav_nav::params::{NavConfig, NavParams, ParamError};
 use onav_nav::tick::{HeldInput, LoopLaw};
-use onav_nav::watchdog::{FrameCheck, Health, Transition, Watchdog, WatchdogConfig};
+use onav_nav::watchdog::{FrameCheck, Health, NewFrame, Transition, Watchdog, WatchdogConfig};
 use onav_rt::sched::{PeriodicTimer, RtSettings, RtSettingsError, TimerError};
 
 /// Fastest loop rate, Hz.
@@ -349,7 +349,11 @@ impl<S: Service> LiveLoop<S> {
     ) -> Result<TickOutcome, LoopError> {
         let fresh = self.frames.latest_into(&mut self.frame)?;
         let input_received_ns = monotonic_ns();
-        let frame = fresh.then_some(&self.frame);
+        // A new frame received more than stale_after ago is not fresh: judged (and held) as no
+        // frame at all (docs/loop.md, the watchdog).
+        let received_ns = self.frame.receive_time_ns;
+        let young = self.watchdog.is_young(input_received_ns, received_ns);
+        let frame = (fresh && young).then_some(&self.frame);
         let check = frame.map(
             |frame| match self.observer.observe(frame, &mut self.humans) {
                 Ok((robot, humans)) => {
@@ -368,7 +372,8 @@ impl<S: Service> LiveLoop<S> {
                 }
             },
         );
-        let transition = self.watchdog.update(input_received_ns, check);
+        let new = check.map(|check| NewFrame::new(check, received_ns));
+        let transition = self.watchdog.update(input_received_ns, new);
         if !self.core.arrived {
             match transition {
                 Transition::Started => self.event(TrialEventKind::Start, "first valid frame")?,
