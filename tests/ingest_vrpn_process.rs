@@ -168,7 +168,8 @@ fn malformed_messages_are_counted_and_dropped_and_no_bad_frame_reaches_the_bus()
         let mut peer = server.accept();
         assert!(peer.describe());
         assert!(peer.batch(1));
-        // Inside sane lengths: a report of 56 bytes, a NaN, a negative sensor, a lying name.
+        // Inside sane lengths: a report of 56 bytes, a NaN (the jackal's: a bad pose of that
+        // body), a negative sensor, a lying name.
         let short = [0u8; 56];
         let mut bad = peer.encode(
             time_of(2),
@@ -221,25 +222,34 @@ fn malformed_messages_are_counted_and_dropped_and_no_bad_frame_reaches_the_bus()
     server_thread.join().unwrap();
     for frame in &seen {
         assert_frame_is_what_was_sent(frame);
-        assert_ne!(
-            batch_of(frame),
-            2,
-            "nothing of the bad batch was published: {frame:?}"
-        );
+        if batch_of(frame) == 2 {
+            // The bad batch's only usable report was the jackal's NaN: its body flagged not
+            // tracked, the rest of the frame kept.
+            let jackal = frame.body_by_name("jackal").unwrap();
+            assert_eq!(jackal.flags, 0, "{frame:?}");
+            assert_eq!(jackal.pos, jackal_pos(1), "last good pose: {frame:?}");
+        }
         assert_ne!(
             batch_of(frame),
             4,
             "nothing after the broken length was published"
         );
     }
+    assert!(
+        seen.iter().any(|f| batch_of(f) == 2),
+        "the bad batch's frame, with the jackal flagged"
+    );
 
     let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "{stats}");
     assert_eq!(
         stat(&stats, "malformed"),
-        5,
-        "four inside sane lengths, one framing: {stats}"
+        4,
+        "three inside sane lengths, one framing: {stats}"
     );
+    assert_eq!(stat(&stats, "bad_poses"), 1, "the NaN: {stats}");
+    assert_eq!(stat(&stats, "bad_poses[jackal]"), 1, "{stats}");
+    assert_eq!(stat(&stats, "bad_poses[h1]"), 0, "{stats}");
     assert_eq!(stat(&stats, "connects"), 2, "{stats}");
     // The framing loss, and maybe already the server's leaving at the end of the test.
     assert!(stat(&stats, "disconnects") >= 1, "{stats}");
@@ -323,9 +333,11 @@ fn a_server_silent_past_the_timeout_is_dropped_and_reconnected() {
     let stop_server = Arc::clone(&stop);
     let server_thread = std::thread::spawn(move || {
         let mut first = server.accept();
+        // The connection stays open but nothing more comes, not even a pong (a host that
+        // vanished).
+        first.answer_pings(false);
         assert!(first.describe());
         assert!(first.batch(1));
-        // The connection stays open but nothing more comes (a host that vanished).
         let mut second = server.accept();
         assert!(second.describe());
         second.stream_until(2, &|_| stop_server.load(Ordering::SeqCst));

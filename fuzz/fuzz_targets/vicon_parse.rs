@@ -1,6 +1,7 @@
 //! Fuzz target: any bytes through the Vicon UDP parser and the whole per-datagram path of
 //! ingest ([`onav_ingest::assemble::Ingest::handle`]): never a panic, never an out-of-bounds
-//! read, and whatever is accepted is a valid frame (finite poses, at most 32 bodies).
+//! read, an object's pose is finite unless it is flagged with a fault, and whatever is accepted
+//! is a valid frame (finite poses, at most 32 bodies).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -16,6 +17,10 @@ fuzz_target!(|data: &[u8]| {
             assert!(datagram.objects().len() <= MAX_OBJECTS);
             for object in datagram.objects() {
                 assert!(!object.name().is_empty());
+                if object.fault().is_some() {
+                    // A bad number spoils only its object: kept, flagged, never used.
+                    continue;
+                }
                 assert!(object.position_m().iter().all(|v| v.is_finite()));
                 assert!(object.quaternion_wxyz().iter().all(|v| v.is_finite()));
             }

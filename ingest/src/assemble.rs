@@ -19,7 +19,13 @@
 //!    orientation if never seen). Objects not in the list are ignored, or with
 //!    `pass_unconfigured` appended after the configured bodies with a stable id given at first
 //!    sight (ids `bodies.len()..32`; once those run out, further new names are ignored and
-//!    counted).
+//!    counted);
+//! 6. one bad body does not drop the frame: an object whose pose is unusable (a NaN or
+//!    infinite number, a translation beyond `position_limit_m` or an angle beyond 2 pi, see
+//!    [`vicon::PoseFault`]) is flagged not tracked (flags 0: neither tracked nor occluded) at
+//!    its last good pose (zero position, identity orientation if none), counted per body
+//!    ([`Ingest::bad_poses_by_body`]; `bad_poses` in all), and the rest of the datagram is
+//!    used.
 //!
 //! Stamps: `receive_time_ns` is CLOCK_MONOTONIC at the socket read (taken by the caller);
 //! `publish_time_ns` and `seq` are set by the bus publisher; the Vicon stream carries no source
@@ -46,7 +52,7 @@ use std::net::{IpAddr, SocketAddr};
 use onav_bus::{Body, MocapFrame, MAX_BODIES};
 
 use crate::config::IngestConfig;
-use onav_wire::vicon::{self, ViconDatagram, ViconError, NAME_LEN};
+use onav_wire::vicon::{self, PoseFault, ViconDatagram, ViconError, ViconObject, NAME_LEN};
 
 /// A backward step in frame numbers up to this many frames is a late (reordered) datagram;
 /// a larger one is the source restarting its counter.
@@ -75,6 +81,8 @@ pub struct IngestStats {
     pub rejected_source: u64,
     /// Objects not in the configured bodies that were not published.
     pub unconfigured_ignored: u64,
+    /// Bodies whose pose was unusable (flagged not tracked; the rest of the frame kept).
+    pub bad_poses: u64,
     /// Publishes the bus refused.
     pub publish_errors: u64,
     /// Socket reads that failed (other than timeouts).
@@ -94,7 +102,7 @@ impl fmt::Display for IngestStats {
             f,
             "datagrams={} frames_published={} malformed={} repeated={} reordered={} gaps={} \
              missed_frames={} source_restarts={} rejected_source={} unconfigured_ignored={} \
-             publish_errors={} receive_errors={}",
+             bad_poses={} publish_errors={} receive_errors={}",
             self.datagrams,
             self.frames_published,
             self.malformed,
@@ -105,6 +113,7 @@ impl fmt::Display for IngestStats {
             self.source_restarts,
             self.rejected_source,
             self.unconfigured_ignored,
+            self.bad_poses,
             self.publish_errors,
             self.receive_errors
         )
@@ -179,7 +188,8 @@ impl FrameOrder {
     }
 }
 
-/// Builds frames from parsed datagrams: configured bodies by name, occlusion, pass-through.
+/// Builds frames from parsed datagrams: configured bodies by name, occlusion, pass-through,
+/// bad poses.
 #[derive(Clone, Debug)]
 pub struct Assembler {
     /// The last state of each configured body (id = index), name set.
@@ -192,6 +202,28 @@ pub struct Assembler {
     extra_names: [[u8; NAME_LEN]; MAX_BODIES],
     /// How many passed-through names have an id.
     extra_count: usize,
+    /// Largest |translation| component of a usable pose, mm.
+    limit_mm: f64,
+    /// Unusable poses per body id.
+    bad_poses: [u64; MAX_BODIES],
+    /// Each body id's fault in the last datagram, if it had one.
+    faults: [Option<PoseFault>; MAX_BODIES],
+    /// Configured bodies (bit = id) present in the last datagram, good pose or bad.
+    seen: u64,
+}
+
+/// Why `object`'s pose cannot be used, if it cannot: the parser's fault, or a translation
+/// beyond `limit_mm`.
+fn fault_of(object: &ViconObject, limit_mm: f64) -> Option<PoseFault> {
+    object.fault().or_else(|| {
+        let fields = ["trans_x", "trans_y", "trans_z"];
+        object
+            .translation_mm
+            .iter()
+            .zip(fields)
+            .find(|(v, _)| v.abs() > limit_mm)
+            .map(|(&value, field)| PoseFault::OutOfRange { field, value })
+    })
 }
 
 fn same_name(a: &[u8], b: &str) -> bool {
@@ -200,7 +232,8 @@ fn same_name(a: &[u8], b: &str) -> bool {
 }
 
 impl Assembler {
-    /// An assembler for these body names (a validated config's; names past 32 are ignored).
+    /// An assembler for these body names (a validated config's; names past 32 are ignored),
+    /// poses within 1 km ([`Assembler::with_position_limit`] sets another bound).
     pub fn new<S: AsRef<str>>(bodies: &[S], pass_unconfigured: bool) -> Assembler {
         let mut configured = [Body::EMPTY; MAX_BODIES];
         let configured_count = bodies.len().min(MAX_BODIES);
@@ -215,7 +248,50 @@ impl Assembler {
             pass_unconfigured,
             extra_names: [[0; NAME_LEN]; MAX_BODIES],
             extra_count: 0,
+            limit_mm: vicon::MAX_TRANSLATION_MM,
+            bad_poses: [0; MAX_BODIES],
+            faults: [None; MAX_BODIES],
+            seen: 0,
         }
+    }
+
+    /// Poses with a coordinate beyond `limit_m` (at most 1 km) are unusable.
+    pub fn with_position_limit(mut self, limit_m: f64) -> Assembler {
+        self.limit_mm = (limit_m * 1000.0).min(vicon::MAX_TRANSLATION_MM);
+        self
+    }
+
+    /// The name of body `id` (configured or passed through), if it has one.
+    fn name_of(&self, id: usize) -> Option<&str> {
+        if id < self.configured_count {
+            return Some(self.configured[id].name());
+        }
+        let raw = self
+            .extra_names
+            .get(id.checked_sub(self.configured_count)?)?;
+        let end = raw.iter().position(|&c| c == 0).unwrap_or(raw.len());
+        core::str::from_utf8(&raw[..end]).ok()
+    }
+
+    /// Unusable poses so far per body: every configured body (id order), then the passed-through
+    /// ones that had one.
+    pub fn bad_poses_by_body(&self) -> impl Iterator<Item = (&str, u64)> + '_ {
+        (0..self.configured_count + self.extra_count)
+            .filter(|&id| id < self.configured_count || self.bad_poses[id] > 0)
+            .filter_map(|id| Some((self.name_of(id)?, self.bad_poses[id])))
+    }
+
+    /// The bodies (id, name) whose pose in the last datagram was unusable, and why.
+    pub fn faults(&self) -> impl Iterator<Item = (usize, &str, PoseFault)> + '_ {
+        self.faults
+            .iter()
+            .enumerate()
+            .filter_map(|(id, f)| Some((id, self.name_of(id)?, (*f)?)))
+    }
+
+    /// Which configured bodies (bit = id) were in the last datagram, good pose or bad.
+    pub fn seen(&self) -> u64 {
+        self.seen
     }
 
     /// The configured bodies' last state (id order).
@@ -224,7 +300,8 @@ impl Assembler {
     }
 
     /// Fills `frame` from `datagram`: every configured body, then the passed-through ones.
-    /// Returns how many unconfigured objects were left out.
+    /// Returns how many unconfigured objects were left out (bad poses are counted in
+    /// [`Assembler::bad_poses_by_body`]).
     pub fn assemble(
         &mut self,
         datagram: &ViconDatagram,
@@ -236,12 +313,28 @@ impl Assembler {
         frame.source_time_ns = 0;
         frame.receive_time_ns = receive_time_ns;
         frame.publish_time_ns = 0;
-        for body in &mut self.configured[..self.configured_count] {
+        self.faults = [None; MAX_BODIES];
+        self.seen = 0;
+        for (id, body) in self.configured[..self.configured_count]
+            .iter_mut()
+            .enumerate()
+        {
             match datagram.object_by_name(body.name()) {
                 Some(object) => {
-                    body.pos = object.position_m();
-                    body.quat = object.quaternion_wxyz();
-                    body.flags = Body::TRACKED;
+                    self.seen |= 1 << id;
+                    match fault_of(object, self.limit_mm) {
+                        None => {
+                            body.pos = object.position_m();
+                            body.quat = object.quaternion_wxyz();
+                            body.flags = Body::TRACKED;
+                        }
+                        Some(fault) => {
+                            // Not tracked, last good pose kept: the rest of the frame is used.
+                            body.flags = 0;
+                            self.faults[id] = Some(fault);
+                            self.bad_poses[id] += 1;
+                        }
+                    }
                 }
                 None => body.flags = Body::OCCLUDED,
             }
@@ -261,7 +354,16 @@ impl Assembler {
                 ignored += 1;
                 continue;
             };
-            let body = Body::tracked(id, name, object.position_m(), object.quaternion_wxyz());
+            let body = match fault_of(object, self.limit_mm) {
+                None => Body::tracked(id, name, object.position_m(), object.quaternion_wxyz()),
+                Some(fault) => {
+                    self.faults[id as usize] = Some(fault);
+                    self.bad_poses[id as usize] += 1;
+                    let mut body = Body { id, ..Body::EMPTY };
+                    body.set_name(name);
+                    body
+                }
+            };
             if !frame.push(body) {
                 ignored += 1;
             }
@@ -327,7 +429,8 @@ impl Ingest {
             buffer_size: config.buffer_size,
             datagram: ViconDatagram::new(),
             order: FrameOrder::new(),
-            assembler: Assembler::new(&config.bodies, config.pass_unconfigured),
+            assembler: Assembler::new(&config.bodies, config.pass_unconfigured)
+                .with_position_limit(config.position_limit_m),
             stats: IngestStats::default(),
         }
     }
@@ -381,6 +484,7 @@ impl Ingest {
         self.stats.unconfigured_ignored +=
             self.assembler
                 .assemble(&self.datagram, receive_time_ns, frame);
+        self.stats.bad_poses += self.assembler.faults().count() as u64;
         Handled::Publish
     }
 
@@ -407,6 +511,28 @@ impl Ingest {
     /// The configured bodies' last state.
     pub fn bodies(&self) -> &[Body] {
         self.assembler.bodies()
+    }
+
+    /// Unusable poses so far per body (every configured body, then passed-through ones that
+    /// had one).
+    pub fn bad_poses_by_body(&self) -> impl Iterator<Item = (&str, u64)> + '_ {
+        self.assembler.bad_poses_by_body()
+    }
+
+    /// The bodies (id, name) whose pose in the last published frame was unusable, and why.
+    pub fn faults(&self) -> impl Iterator<Item = (usize, &str, PoseFault)> + '_ {
+        self.assembler.faults()
+    }
+
+    /// Which configured bodies (bit = id) were in the last published frame's datagram.
+    pub fn seen(&self) -> u64 {
+        self.assembler.seen()
+    }
+
+    /// The last datagram parsed (the names Tracker sends, for a warning about a body it does
+    /// not).
+    pub fn last_datagram(&self) -> &ViconDatagram {
+        &self.datagram
     }
 }
 
@@ -611,5 +737,88 @@ mod tests {
         assert_eq!((s.gaps, s.missed_frames), (1, 2));
         assert_eq!(s.dropped(), 5);
         assert!(s.to_string().contains("malformed=2"), "{s}");
+    }
+
+    #[test]
+    fn a_bad_body_is_flagged_and_counted_and_the_rest_of_the_datagram_is_used() {
+        let mut config = IngestConfig::with_bodies(&["jackal", "h1", "h2"]);
+        config.pass_unconfigured = true;
+        config.position_limit_m = 20.0;
+        let mut ingest = Ingest::new(&config);
+        let mut frame = MocapFrame::EMPTY;
+        let good = datagram(
+            1,
+            &[
+                object("jackal", [1000.0, 0.0, 0.0], 0.0),
+                object("h1", [3000.0, 0.0, 0.0], 0.0),
+                object("h2", [5000.0, 0.0, 0.0], 0.0),
+            ],
+        );
+        assert_eq!(
+            ingest.handle(&good, from(), 10, &mut frame),
+            Handled::Publish
+        );
+        // Frame 2: h1 NaN, h2 25 m away (beyond position_limit_m), the jackal moved, a wand
+        // (passed through) at 2 km, an angle in degrees on the jackal's neighbour... the jackal
+        // itself fine.
+        let d = datagram(
+            2,
+            &[
+                object("jackal", [1100.0, 0.0, 0.0], 0.0),
+                object("h1", [f64::NAN, 0.0, 0.0], 0.0),
+                object("h2", [25_000.0, 0.0, 0.0], 0.0),
+                object("wand", [2.0e6, 0.0, 0.0], 0.0),
+            ],
+        );
+        assert_eq!(ingest.handle(&d, from(), 20, &mut frame), Handled::Publish);
+        let b = frame.bodies();
+        assert!(b[0].is_tracked());
+        assert_eq!(b[0].pos, [1.1, 0.0, 0.0]);
+        assert_eq!(
+            (b[1].name(), b[1].flags, b[1].pos),
+            ("h1", 0, [3.0, 0.0, 0.0])
+        );
+        assert_eq!(
+            (b[2].name(), b[2].flags, b[2].pos),
+            ("h2", 0, [5.0, 0.0, 0.0])
+        );
+        assert_eq!((b[3].name(), b[3].flags, b[3].pos), ("wand", 0, [0.0; 3]));
+        assert!(b.iter().all(|b| b.pos.iter().all(|v| v.is_finite())));
+        let faults: Vec<_> = ingest
+            .faults()
+            .map(|(id, n, f)| (id, n, f.to_string()))
+            .collect();
+        assert_eq!(
+            faults,
+            [
+                (1, "h1", "non-finite trans_x".to_owned()),
+                (2, "h2", "trans_x = 25000 out of range".to_owned()),
+                (3, "wand", "trans_x = 2000000 out of range".to_owned()),
+            ]
+        );
+        assert_eq!(
+            ingest.seen(),
+            0b111,
+            "all three configured bodies were in it"
+        );
+        // An angle in degrees spoils that body only.
+        let d = datagram(
+            3,
+            &[
+                object("jackal", [1200.0, 0.0, 0.0], 90.0),
+                object("h1", [3000.0, 0.0, 0.0], 0.0),
+            ],
+        );
+        assert_eq!(ingest.handle(&d, from(), 30, &mut frame), Handled::Publish);
+        assert_eq!(frame.bodies()[0].flags, 0);
+        assert_eq!(frame.bodies()[0].pos, [1.1, 0.0, 0.0], "last good pose");
+        assert!(frame.bodies()[1].is_tracked(), "h1 good again");
+        assert_eq!(frame.bodies()[2].flags, Body::OCCLUDED, "h2 absent now");
+        assert_eq!(ingest.seen(), 0b011);
+        let counts: Vec<_> = ingest.bad_poses_by_body().collect();
+        assert_eq!(counts, [("jackal", 1), ("h1", 1), ("h2", 1), ("wand", 1)]);
+        let s = *ingest.stats();
+        assert_eq!((s.bad_poses, s.malformed, s.frames_published), (4, 0, 0));
+        assert!(s.to_string().contains("bad_poses=4"), "{s}");
     }
 }

@@ -9,6 +9,7 @@
 //! | `bodies` | list of names | required | Vicon object names; the position in the list is the body id |
 //! | `pass_unconfigured` | bool | `false` | also publish objects not in `bodies` (ids after the configured ones) |
 //! | `stats_interval_s` | float | `5.0` | period of the counters line at debug level (0 = never) |
+//! | `position_limit_m` | float | `1000` | a body with a coordinate beyond this (m, at most 1 km) has an unusable pose: flagged not tracked, counted, the rest of the frame kept |
 //! | `source_kind` | `"vicon-udp"` or `"vrpn"` | `"vicon-udp"` | which mocap source `onav-ingest` runs |
 //! | `vrpn` | table | none | the VRPN client (required when `source_kind = "vrpn"`), below |
 //!
@@ -19,13 +20,14 @@
 //!
 //! | key | type | default | meaning |
 //! |---|---|---|---|
-//! | `server` | `"host:port"` or `"host"` | required | the VRPN server (Vicon Tracker, Motive); port 3883 if left out |
+//! | `server` | `"host"`, `"host:port"`, `"tcp://host:port"` or `"x-vrpn://host:port"` | required | the VRPN server (Vicon Tracker, Motive), in VRPN's own forms; port 3883 if left out; IPv6 as `[addr]:port`. The client always connects over TCP (`x-vrpn://` is VRPN's default scheme, which would lob a UDP request first: the TCP port serves the same) |
 //! | `sensors` | list of `{ tracker, sensor, body }` | required | tracker device name (`"Tracker0"`; a `"name@host"` form is cut at `@`), sensor id (default 0), body name from `bodies` |
 //! | `occluded_after_s` | float | `0.1` | a body not reported for this long is flagged not tracked (never removed) |
-//! | `rate_hz` | float | `0` | 0: a frame per report batch; > 0: frames at this fixed rate |
+//! | `rate_hz` | float | `0` | 0: a frame per mocap cycle (the reports of one cycle gathered, see `onav_wire::vrpn_client`); > 0: frames at this fixed rate |
+//! | `cycle_wait_s` | float | `0.002` | how long a cycle waits for a tracker that has not reported (occluded, misspelled) before its frame goes out, and how far apart the time stamps of one cycle may lie; at most 0.1 |
 //! | `reconnect_min_s` | float | `0.1` | first wait before reconnecting; doubled after each failure |
-//! | `reconnect_max_s` | float | `2.0` | longest wait between attempts |
-//! | `silence_timeout_s` | float | `3.0` | a connection silent this long is dropped and re-made (0 = never) |
+//! | `reconnect_max_s` | float | `0.25` | longest wait between attempts: a server that comes back is connected to within this (plus the connect) |
+//! | `silence_timeout_s` | float | `3.0` | a connection silent this long is dropped and re-made (0 = never); the client pings the server's trackers (VRPN's keep-alive) every third of it, at most every second, so a live but quiet server always answers in time |
 //!
 //! ```
 //! use onav_ingest::config::IngestConfig;
@@ -88,6 +90,9 @@ pub struct IngestConfig {
     /// Seconds between counters lines at debug level (default 5; 0 = never).
     #[serde(default = "default_stats_interval_s")]
     pub stats_interval_s: f64,
+    /// A coordinate beyond this makes a pose unusable, m (default 1000, at most 1000).
+    #[serde(default = "default_position_limit_m")]
+    pub position_limit_m: f64,
     /// Which source runs (default the Vicon UDP stream).
     #[serde(default)]
     pub source_kind: SourceKind,
@@ -118,13 +123,17 @@ pub struct VrpnConfig {
     /// A body not reported for this long is flagged not tracked, seconds (default 0.1).
     #[serde(default = "default_occluded_after_s")]
     pub occluded_after_s: f64,
-    /// 0 (default): a frame per report batch; above 0: frames at this fixed rate, Hz.
+    /// 0 (default): a frame per mocap cycle; above 0: frames at this fixed rate, Hz.
     #[serde(default)]
     pub rate_hz: f64,
+    /// How long a cycle waits for a missing tracker, and how far apart its time stamps may lie,
+    /// seconds (default 0.002).
+    #[serde(default = "default_cycle_wait_s")]
+    pub cycle_wait_s: f64,
     /// First wait before a reconnect, seconds (default 0.1); doubled after each failure.
     #[serde(default = "default_reconnect_min_s")]
     pub reconnect_min_s: f64,
-    /// Longest wait between connection attempts, seconds (default 2).
+    /// Longest wait between connection attempts, seconds (default 0.25).
     #[serde(default = "default_reconnect_max_s")]
     pub reconnect_max_s: f64,
     /// A connection that delivers no byte for this long is dropped and re-made, seconds
@@ -154,7 +163,13 @@ fn default_reconnect_min_s() -> f64 {
     0.1
 }
 fn default_reconnect_max_s() -> f64 {
-    2.0
+    0.25
+}
+fn default_cycle_wait_s() -> f64 {
+    0.002
+}
+fn default_position_limit_m() -> f64 {
+    1000.0
 }
 fn default_silence_timeout_s() -> f64 {
     3.0
@@ -186,6 +201,7 @@ impl VrpnConfig {
             sensors,
             occluded_after_s: default_occluded_after_s(),
             rate_hz: 0.0,
+            cycle_wait_s: default_cycle_wait_s(),
             reconnect_min_s: default_reconnect_min_s(),
             reconnect_max_s: default_reconnect_max_s(),
             silence_timeout_s: default_silence_timeout_s(),
@@ -193,9 +209,16 @@ impl VrpnConfig {
     }
 
     /// What the VRPN protocol state ([`onav_wire::vrpn_client::VrpnClient`]) is configured
-    /// with: the sensors by tracker sender name (cut at `@`), `occluded_after_s`, and a frame
-    /// per report batch when `rate_hz` is 0.
+    /// with: the sensors by tracker sender name (cut at `@`), `occluded_after_s`, a frame per
+    /// mocap cycle when `rate_hz` is 0 with `cycle_wait_s`, poses within 1 km (ingest sets
+    /// its `position_limit_m`), and a ping every third of `silence_timeout_s`, at most every
+    /// second.
     pub fn client_settings(&self) -> ClientSettings {
+        let second = 1_000_000_000;
+        let ping_interval_ns = match self.silence_timeout_s {
+            t if t > 0.0 => ((t * 1e9 / 3.0) as u64).clamp(1, second),
+            _ => second,
+        };
         ClientSettings {
             sensors: self
                 .sensors
@@ -203,7 +226,10 @@ impl VrpnConfig {
                 .map(|s| TrackerSensor::new(s.tracker_name(), s.sensor, &s.body))
                 .collect(),
             occluded_after_ns: (self.occluded_after_s * 1e9) as u64,
-            per_batch: self.rate_hz <= 0.0,
+            per_cycle: self.rate_hz <= 0.0,
+            cycle_wait_ns: (self.cycle_wait_s * 1e9) as u64,
+            max_position_m: vrpn::MAX_POSITION_M,
+            ping_interval_ns,
         }
     }
 
@@ -236,11 +262,26 @@ impl VrpnConfig {
         duration("vrpn.rate_hz", 1.0 / self.rate_hz).map(Some)
     }
 
-    /// The server's host and port (3883 when `server` names no port).
+    /// The server's host and port (3883 when `server` names no port), from VRPN's own forms:
+    /// `host`, `host:port`, `tcp://host:port`, `x-vrpn://host:port` (a trailing `/` allowed;
+    /// `[v6]:port` for IPv6).
     pub fn server_host_port(&self) -> Result<(&str, u16), ConfigError> {
-        let server = self.server.trim();
+        let mut server = self.server.trim();
         if server.is_empty() {
             return Err(invalid("vrpn.server", "empty"));
+        }
+        if let Some((scheme, rest)) = server.split_once("://") {
+            if !(scheme.eq_ignore_ascii_case("tcp") || scheme.eq_ignore_ascii_case("x-vrpn")) {
+                return Err(invalid(
+                    "vrpn.server",
+                    format!(
+                        "{scheme:?} in {:?}: the forms are host, host:port, tcp://host:port \
+                         and x-vrpn://host:port",
+                        self.server
+                    ),
+                ));
+            }
+            server = rest.strip_suffix('/').unwrap_or(rest);
         }
         // "[v6]:port", "host:port", "v4:port", or a bare host (a bare IPv6 address has 2+ colons).
         let (host, port) = match server.rsplit_once(':') {
@@ -344,6 +385,15 @@ impl VrpnConfig {
                 ),
             ));
         }
+        if !(self.cycle_wait_s.is_finite() && self.cycle_wait_s > 0.0 && self.cycle_wait_s <= 0.1) {
+            return Err(invalid(
+                "vrpn.cycle_wait_s",
+                format!(
+                    "{} is not a number of seconds in (0, 0.1]",
+                    self.cycle_wait_s
+                ),
+            ));
+        }
         if !(self.rate_hz.is_finite() && (0.0..=10_000.0).contains(&self.rate_hz)) {
             return Err(invalid(
                 "vrpn.rate_hz",
@@ -440,6 +490,7 @@ impl IngestConfig {
             bodies: bodies.iter().map(|b| b.as_ref().to_owned()).collect(),
             pass_unconfigured: false,
             stats_interval_s: default_stats_interval_s(),
+            position_limit_m: default_position_limit_m(),
             source_kind: SourceKind::ViconUdp,
             vrpn: None,
         }
@@ -555,6 +606,19 @@ impl IngestConfig {
             ));
         }
         self.stats_interval()?;
+        if !(self.position_limit_m.is_finite()
+            && self.position_limit_m > 0.0
+            && self.position_limit_m <= vrpn::MAX_POSITION_M)
+        {
+            return Err(invalid(
+                "position_limit_m",
+                format!(
+                    "{} is not a distance in metres in (0, {}]",
+                    self.position_limit_m,
+                    vrpn::MAX_POSITION_M
+                ),
+            ));
+        }
         match (&self.vrpn, self.source_kind) {
             (Some(vrpn), _) => vrpn.validate(&self.bodies)?,
             (None, SourceKind::Vrpn) => {
@@ -644,6 +708,15 @@ mod tests {
             "buffer_size"
         );
         assert_eq!(field_of("source = \"0.0.0.0\"\nbodies = [\"a\"]"), "source");
+        for limit in ["0", "-1", "1001", "inf"] {
+            assert_eq!(
+                field_of(&format!("position_limit_m = {limit}\nbodies = [\"a\"]")),
+                "position_limit_m",
+                "{limit}"
+            );
+        }
+        let c = IngestConfig::from_toml_str("position_limit_m = 20\nbodies = [\"a\"]").unwrap();
+        assert_eq!(c.position_limit_m, 20.0);
         for seconds in ["-1.0", "inf", "nan", "1e300"] {
             assert_eq!(
                 field_of(&format!("stats_interval_s = {seconds}\nbodies = [\"a\"]")),
@@ -684,9 +757,17 @@ mod tests {
                 v.occluded_after_s,
                 v.rate_hz,
                 v.reconnect_min_s,
-                v.reconnect_max_s
+                v.reconnect_max_s,
+                v.cycle_wait_s
             ),
-            (0.1, 0.0, 0.1, 2.0)
+            (0.1, 0.0, 0.1, 0.25, 0.002)
+        );
+        let settings = v.client_settings();
+        assert!(settings.per_cycle);
+        assert_eq!(settings.cycle_wait_ns, 2_000_000);
+        assert_eq!(
+            settings.ping_interval_ns, 1_000_000_000,
+            "3 s / 3, at most 1 s"
         );
         assert_eq!(v.silence_timeout_s, 3.0);
         // In a stack config too.
@@ -714,6 +795,22 @@ mod tests {
         );
         assert_eq!(host_port("[::1]:3884").unwrap(), ("::1".into(), 3884));
         assert_eq!(host_port("::1").unwrap(), ("::1".into(), 3883));
+        // VRPN's own forms.
+        assert_eq!(
+            host_port("tcp://vicon-pc:3884").unwrap(),
+            ("vicon-pc".into(), 3884)
+        );
+        assert_eq!(
+            host_port("x-vrpn://192.168.10.1").unwrap(),
+            ("192.168.10.1".into(), 3883)
+        );
+        assert_eq!(
+            host_port("TCP://vicon-pc/").unwrap(),
+            ("vicon-pc".into(), 3883)
+        );
+        assert_eq!(host_port("tcp://[::1]:3885").unwrap(), ("::1".into(), 3885));
+        assert!(host_port("file://trial.vrpn").is_err());
+        assert!(host_port("tcp://").is_err());
         assert!(host_port("").is_err());
         assert!(host_port(":3883").is_err());
         assert!(host_port("host:70000").is_err());
@@ -763,6 +860,16 @@ mod tests {
             "vrpn.occluded_after_s"
         );
         assert_eq!(with("[vrpn]", "[vrpn]\nrate_hz = -1"), "vrpn.rate_hz");
+        for wait in ["0", "0.5", "nan"] {
+            assert_eq!(
+                with("[vrpn]", &format!("[vrpn]\ncycle_wait_s = {wait}")),
+                "vrpn.cycle_wait_s"
+            );
+        }
+        assert_eq!(
+            with("127.0.0.1:3883", "udp://127.0.0.1:3883"),
+            "vrpn.server"
+        );
         assert_eq!(
             with("[vrpn]", "[vrpn]\nreconnect_min_s = 3.0"),
             "vrpn.reconnect_max_s"

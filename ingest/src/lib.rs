@@ -27,4 +27,5 @@
 pub mod assemble;
 pub mod config;
 pub mod run;
+pub mod silence;
 pub mod vrpn_client;

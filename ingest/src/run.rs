@@ -8,19 +8,31 @@
 //! [`Ingest::handle`], then [`Publisher::publish`] (which sets `seq` and
 //! `publish_time_ns`). Nothing on that path allocates or blocks on a slower
 //! consumer. The first drop of each kind is a warning, later ones are at debug
-//! level; the counters are logged at debug level every `stats_interval_s` and
-//! returned at the end.
+//! level; so is the first unusable pose of each body (flagged not tracked, the rest
+//! of the frame kept). The counters are logged at debug level every
+//! `stats_interval_s` and returned at the end, with the unusable poses per body
+//! ([`Summary`]).
+//!
+//! A source that says nothing is reported ([`crate::silence`]): when no datagram
+//! from the accepted source has come for a second (naming the port and the accepted
+//! source, and how many datagrams from other addresses were turned away), and when
+//! a configured body has not been in the stream for a second (naming it, and the
+//! names Tracker does send), a warning and a trial event (`Note`, origin ingest);
+//! and once when it comes back (info and an event). The events publisher is opened
+//! before READY, like the frames'.
 
+use std::fmt;
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use onav_bus::ipc::{Bus, BusError, Publisher};
-use onav_bus::{monotonic_ns, MocapFrame};
+use onav_bus::{monotonic_ns, MocapFrame, Origin, TrialEvent, TrialEventKind};
 
 use crate::assemble::{Handled, Ingest, IngestStats};
 use crate::config::{ConfigError, IngestConfig};
+use crate::silence::{Report, Silence, REPORT_AFTER};
 
 /// The bus node name of the ingest process.
 pub const NODE_NAME: &str = "onav-ingest";
@@ -72,16 +84,66 @@ struct Warned {
     malformed: bool,
     order: bool,
     publish: bool,
+    /// Bodies (bit = id) whose unusable pose was warned about.
+    bad_pose: u64,
 }
 
-/// Binds the socket, opens the mocap publisher on `bus`, calls `on_ready` with the bound address,
-/// then ingests until `shutdown` is set; returns the counters.
+/// What an ingest run did: its counters and the unusable poses per body. Printed as one
+/// line: the counters, then `bad_poses[NAME]=N` for every configured body.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Summary<S> {
+    /// The counters.
+    pub stats: S,
+    /// Unusable poses per body (every configured body, then passed-through ones that had one).
+    pub bad_poses: Vec<(String, u64)>,
+}
+
+impl<S: fmt::Display> fmt::Display for Summary<S> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.stats)?;
+        for (name, n) in &self.bad_poses {
+            write!(f, " bad_poses[{name}]={n}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Publishes what ingest has to say on `onav/trial/events` (`Note`, origin ingest); a refused
+/// publish is logged, never fatal.
+pub struct Notes {
+    events: Publisher<TrialEvent>,
+}
+
+impl Notes {
+    /// Opens the events publisher on `bus` (before READY).
+    pub fn open(bus: &Bus) -> Result<Notes, BusError> {
+        Ok(Notes {
+            events: bus.events_publisher()?,
+        })
+    }
+
+    /// Publishes a note (its reason cut to the event's 64 bytes).
+    pub fn note(&mut self, reason: &str) {
+        let mut event = TrialEvent::new(TrialEventKind::Note, Origin::Ingest, 0, reason);
+        if let Err(e) = self.events.publish(&mut event) {
+            tracing::warn!(error = %e, reason, "trial event not published");
+        }
+    }
+}
+
+/// Seconds, for messages.
+pub(crate) fn secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
+/// Binds the socket, opens the mocap and events publishers on `bus`, calls `on_ready` with the
+/// bound address, then ingests until `shutdown` is set; returns the counters.
 pub fn run(
     config: &IngestConfig,
     bus: &Bus,
     shutdown: &AtomicBool,
     on_ready: impl FnOnce(SocketAddr),
-) -> Result<IngestStats, RunError> {
+) -> Result<Summary<IngestStats>, RunError> {
     let addr = SocketAddr::new(config.bind, config.port);
     let socket = UdpSocket::bind(addr).map_err(|source| RunError::Bind { addr, source })?;
     socket
@@ -95,6 +157,7 @@ pub fn run(
         source,
     })?;
     let mut publisher = bus.mocap_publisher()?;
+    let mut notes = Notes::open(bus)?;
     let mut ingest = Ingest::new(config);
     let mut buf = vec![0u8; ingest.receive_len()];
     let mut frame = MocapFrame::EMPTY;
@@ -109,6 +172,15 @@ pub fn run(
         bodies = ?config.bodies,
         "ingest ready"
     );
+    let source = match config.source {
+        Some(ip) => ip.to_string(),
+        None => "any address".to_owned(),
+    };
+    let mut silence = Silence::new(
+        config.bodies.len(),
+        REPORT_AFTER.as_nanos() as u64,
+        monotonic_ns(),
+    );
     on_ready(local);
 
     while !shutdown.load(Ordering::SeqCst) {
@@ -117,6 +189,18 @@ pub fn run(
                 consecutive_errors = 0;
                 let receive_time_ns = monotonic_ns();
                 let handled = ingest.handle(&buf[..len], from, receive_time_ns, &mut frame);
+                if handled == Handled::Publish {
+                    let mut say = |r| report_silence(r, config, &source, &ingest, &mut notes);
+                    if let Some(r) = silence.stream_seen(receive_time_ns) {
+                        say(r);
+                    }
+                    let seen = ingest.seen();
+                    for body in (0..config.bodies.len()).filter(|i| seen & (1 << i) != 0) {
+                        if let Some(r) = silence.body_seen(body, receive_time_ns) {
+                            say(r);
+                        }
+                    }
+                }
                 on_handled(
                     handled,
                     from,
@@ -145,12 +229,95 @@ pub fn run(
                 }
             }
         }
+        silence.poll(monotonic_ns(), |r| {
+            report_silence(r, config, &source, &ingest, &mut notes)
+        });
         if !stats_interval.is_zero() && Instant::now() >= next_stats {
             tracing::debug!(stats = %ingest.stats(), "ingest counters");
             next_stats += stats_interval;
         }
     }
-    Ok(*ingest.stats())
+    Ok(Summary {
+        stats: *ingest.stats(),
+        bad_poses: ingest
+            .bad_poses_by_body()
+            .map(|(name, n)| (name.to_owned(), n))
+            .collect(),
+    })
+}
+
+/// Logs a silence report of the UDP stream and publishes it as a trial event.
+fn report_silence(
+    report: Report,
+    config: &IngestConfig,
+    source: &str,
+    ingest: &Ingest,
+    notes: &mut Notes,
+) {
+    let port = config.port;
+    let body_name = |i: usize| config.bodies.get(i).map_or("?", String::as_str);
+    match report {
+        Report::StreamSilent { for_ns } => {
+            tracing::warn!(
+                bind = %config.bind,
+                port,
+                source,
+                rejected_from_other_addresses = ingest.stats().rejected_source,
+                "no Vicon datagram for {:.1} s on UDP port {port} from {source}: is Tracker \
+                 streaming to this host and port (and is `source` its address)?",
+                secs(for_ns)
+            );
+            notes.note(&format!(
+                "no datagram for {:.0} s on UDP {port} from {source}",
+                secs(for_ns)
+            ));
+        }
+        Report::StreamBack { after_ns } => {
+            tracing::info!(
+                port,
+                source,
+                "Vicon datagrams again after {:.1} s",
+                secs(after_ns)
+            );
+            notes.note(&format!(
+                "datagrams again on UDP {port} after {:.1} s",
+                secs(after_ns)
+            ));
+        }
+        Report::BodySilent { body, for_ns } => {
+            let sent: Vec<&str> = ingest
+                .last_datagram()
+                .objects()
+                .iter()
+                .map(|o| o.name())
+                .collect();
+            tracing::warn!(
+                body = body_name(body),
+                tracker_sends = ?sent,
+                "body {:?} not in the Vicon stream for {:.1} s (flagged not tracked): is the \
+                 subject's name in Tracker spelled as in `bodies`, and is it in view?",
+                body_name(body),
+                secs(for_ns)
+            );
+            notes.note(&format!(
+                "body {:?} not seen for {:.0} s",
+                body_name(body),
+                secs(for_ns)
+            ));
+        }
+        Report::BodyBack { body, after_ns } => {
+            tracing::info!(
+                body = body_name(body),
+                "body seen again after {:.1} s",
+                secs(after_ns)
+            );
+            notes.note(&format!(
+                "body {:?} seen again after {:.1} s",
+                body_name(body),
+                secs(after_ns)
+            ));
+        }
+    }
 }
 
 /// Publishes a frame or reports a drop (warning once per kind, then debug).
@@ -171,13 +338,27 @@ fn on_handled(
         }
     }
     match handled {
-        Handled::Publish => match publisher.publish(frame) {
-            Ok(_) => ingest.note_published(),
-            Err(e) => {
-                ingest.note_publish_error();
-                report(&mut warned.publish, format_args!("publish failed: {e}"));
+        Handled::Publish => {
+            for (id, body, fault) in ingest.faults() {
+                let bit = 1u64 << id.min(63);
+                let mut warned_before = warned.bad_pose & bit != 0;
+                report(
+                    &mut warned_before,
+                    format_args!(
+                        "body {body:?}: unusable pose ({fault}): flagged not tracked, the rest \
+                         of the frame kept"
+                    ),
+                );
+                warned.bad_pose |= bit;
             }
-        },
+            match publisher.publish(frame) {
+                Ok(_) => ingest.note_published(),
+                Err(e) => {
+                    ingest.note_publish_error();
+                    report(&mut warned.publish, format_args!("publish failed: {e}"));
+                }
+            }
+        }
         Handled::RejectedSource(ip) => report(
             &mut warned.rejected,
             format_args!("datagram from {ip} dropped: not the configured source"),

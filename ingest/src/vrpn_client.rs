@@ -10,23 +10,35 @@
 //!   `[ingest.vrpn]` table, with its events logged: the handshake at info level, the first
 //!   malformed message, the first unmapped report and the first occlusion as warnings, later
 //!   ones (and the server's sender names, and bodies tracked again) at debug level.
-//! * [`run`] is the `onav-ingest` loop for `source_kind = "vrpn"`: connect (with exponential
-//!   backoff), send [`VrpnSource::hello`], read, publish, reconnect, until shutdown.
+//! * [`run`] is the `onav-ingest` loop for `source_kind = "vrpn"`: connect (a short backoff),
+//!   send [`VrpnSource::hello`], read, keep the connection alive (the pings of
+//!   [`VrpnSource::keepalive`]), publish, reconnect, until shutdown.
 //!
-//! With `rate_hz = 0` a frame is published per report batch (see the protocol state); when no
-//! frame has been published for `occluded_after_s` (server gone, or silent) a frame is published
-//! anyway, every `occluded_after_s`, so readers see the bodies flagged. With `rate_hz > 0` frames
-//! are published at that rate whatever arrives. `receive_time_ns` is CLOCK_MONOTONIC at the
-//! socket read that delivered the latest report.
+//! With `rate_hz = 0` a frame is published per mocap cycle (see the protocol state: the reports
+//! of one cycle gathered; the loop wakes at the cycle's deadline when a tracker is missing);
+//! when no frame has been published for `occluded_after_s` (server gone, or silent) a frame is
+//! published anyway, every `occluded_after_s`, so readers see the bodies flagged. With
+//! `rate_hz > 0` frames are published at that rate whatever arrives. `receive_time_ns` is
+//! CLOCK_MONOTONIC at the socket read that delivered the latest report.
+//!
+//! A source that says nothing is reported ([`crate::silence`]): no report from the server for a
+//! second (naming the server, and whether the connection is up), or none of a configured body's
+//! tracker for a second while others come (naming the body, its tracker and the server's own
+//! sender names: a misspelled tracker is silent forever), as a warning and a trial event
+//! (`Note`, origin ingest), and once when it comes back. An unusable pose flags its body not
+//! tracked and is counted per body (the first of each body a warning).
 //!
 //! # Failures
 //!
 //! Nothing panics and nothing is thrown out of the loop: a connect failure waits
-//! `reconnect_min_s`, doubling per failure up to `reconnect_max_s`; a bad cookie, a length word
-//! that breaks the framing ([`onav_wire::vrpn::VrpnError::loses_framing`]), the server closing, a read
-//! error, or no byte for `silence_timeout_s` drops the connection and reconnects (the first
-//! connect failure and each drop as warnings). A message that is malformed inside a sane length
-//! is counted (`malformed`) and skipped; the stream carries on.
+//! `reconnect_min_s`, doubling per failure up to `reconnect_max_s` (0.25 s by default, and a
+//! connect attempt lasts at most [`CONNECT_TIMEOUT`], so a server that comes back is connected
+//! to within about half a second); a bad cookie, a length word that breaks the framing
+//! ([`onav_wire::vrpn::VrpnError::loses_framing`]), the server closing, a read or keep-alive
+//! write error, or no byte for `silence_timeout_s` (a live server answers the pings well
+//! within it) drops the connection and reconnects (the first connect failure and each drop as
+//! warnings). A message that is malformed inside a sane length is counted (`malformed`) and
+//! skipped; the stream carries on.
 //!
 //! ```
 //! use onav_ingest::config::{VrpnConfig, VrpnSensor};
@@ -37,7 +49,7 @@
 //! let mut source = VrpnSource::new(&["jackal".to_owned()], &config);
 //! source.connection_opened();
 //!
-//! // What a server sends: its cookie, its names, one report.
+//! // What a server sends: its cookie, its names, one report (the only sensor: a whole cycle).
 //! let time = Timestamp { sec: 1_700_000_000, usec: 0 };
 //! let report = PosQuat { sensor: 0, pos: [1.0, 2.0, 0.0], quat_xyzw: [0.0, 0.0, 0.0, 1.0] }.encode();
 //! let mut wire = vrpn::encode_cookie(0).to_vec();
@@ -68,18 +80,23 @@ use std::time::{Duration, Instant};
 use onav_bus::ipc::{Bus, BusError, Publisher};
 use onav_bus::{monotonic_ns, Body, MocapFrame};
 use onav_wire::vrpn::Timestamp;
-use onav_wire::vrpn_client::{ClientEvent, ClientOutput, VrpnClient};
+use onav_wire::vrpn_client::{ClientEvent, ClientOutput, ClientSettings, VrpnClient};
 pub use onav_wire::vrpn_client::{LinkError, VrpnStats};
 
 use crate::config::{ConfigError, IngestConfig, VrpnConfig};
+use crate::run::{secs, Notes, Summary};
+use crate::silence::{Report, Silence, REPORT_AFTER};
 
 /// Longest a socket read (or a disconnected wait) lasts before the loop looks at its timers and
 /// the shutdown flag again.
 pub const RECEIVE_TIMEOUT: Duration = Duration::from_millis(100);
-/// Longest a TCP connect may take.
-pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(1);
-/// Longest a write of the hello may block.
+/// Longest a TCP connect may take (a LAN answers in milliseconds; a host that is down must not
+/// hold the next attempt back).
+pub const CONNECT_TIMEOUT: Duration = Duration::from_millis(250);
+/// Longest a write of the hello or a ping may block.
 pub const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+/// Most server sender names kept for the warning about a body that is never reported.
+const MAX_SENDER_NAMES: usize = 64;
 
 /// Publishes a frame; returns whether the bus took it.
 pub type PublishFn<'a> = dyn FnMut(&mut MocapFrame) -> bool + 'a;
@@ -96,8 +113,13 @@ impl VrpnSource {
     /// A source for these bodies (their order fixes the ids) and this (validated) `[vrpn]`
     /// table. Sensors naming a body not in `bodies` are left out.
     pub fn new<S: AsRef<str>>(bodies: &[S], config: &VrpnConfig) -> VrpnSource {
+        VrpnSource::with_settings(bodies, &config.client_settings())
+    }
+
+    /// A source for these bodies with the protocol state's settings as given.
+    pub fn with_settings<S: AsRef<str>>(bodies: &[S], settings: &ClientSettings) -> VrpnSource {
         VrpnSource {
-            client: VrpnClient::new(bodies, &config.client_settings()),
+            client: VrpnClient::new(bodies, settings),
             log: EventLog::default(),
         }
     }
@@ -139,7 +161,7 @@ impl VrpnSource {
 
     /// `n` bytes were read into [`VrpnSource::receive_buffer`] at `receive_time_ns`
     /// (CLOCK_MONOTONIC): handles every complete message, calling `publish` for each frame (per
-    /// batch mode). An error means the connection must be dropped.
+    /// cycle mode). An error means the connection must be dropped.
     pub fn received(
         &mut self,
         n: usize,
@@ -167,6 +189,31 @@ impl VrpnSource {
             log: &mut self.log,
         };
         self.client.feed(bytes, receive_time_ns, frame, &mut out)
+    }
+
+    /// When the open cycle is due for want of a missing tracker (CLOCK_MONOTONIC ns), if one is
+    /// open ([`VrpnClient::cycle_deadline_ns`]).
+    pub fn cycle_deadline_ns(&self) -> Option<u64> {
+        self.client.cycle_deadline_ns()
+    }
+
+    /// Publishes the open cycle through `publish` if its wait is over at `now_ns`.
+    pub fn poll(&mut self, now_ns: u64, frame: &mut MocapFrame, publish: &mut PublishFn<'_>) {
+        let mut out = Output {
+            publish,
+            log: &mut self.log,
+        };
+        self.client.poll(now_ns, frame, &mut out);
+    }
+
+    /// The ping bytes to write now, if a ping is due ([`VrpnClient::keepalive`]).
+    pub fn keepalive(&mut self, now_ns: u64, time: Timestamp) -> Option<&[u8]> {
+        self.client.keepalive(now_ns, time)
+    }
+
+    /// Which bodies (bit = id) were reported since the last call ([`VrpnClient::take_reported`]).
+    pub fn take_reported(&mut self) -> u64 {
+        self.client.take_reported()
     }
 
     /// Fills `frame` with every body as of `now_ns` (CLOCK_MONOTONIC) and hands it to `publish`;
@@ -199,18 +246,34 @@ impl VrpnSource {
         self.client.bodies()
     }
 
+    /// Reports with an unusable pose per configured body, in id order.
+    pub fn bad_poses_by_body(&self) -> impl Iterator<Item = (&str, u64)> + '_ {
+        self.client.bad_poses_by_body()
+    }
+
+    /// The sender names the server has described (since start, at most 64: kept across
+    /// reconnects, so a reconnect allocates nothing).
+    pub fn server_senders(&self) -> &[String] {
+        &self.log.senders
+    }
+
     /// The counters so far.
     pub fn stats(&self) -> &VrpnStats {
         self.client.stats()
     }
 }
 
-/// Which kinds of event have been warned about once (later ones go to debug level).
-#[derive(Clone, Copy, Debug, Default)]
+/// Which kinds of event have been warned about once (later ones go to debug level), and the
+/// server's sender names.
+#[derive(Clone, Debug, Default)]
 struct EventLog {
     malformed: bool,
     unmapped: bool,
     occlusion: bool,
+    /// Bodies whose unusable pose was warned about.
+    bad_pose: Vec<String>,
+    /// The server's sender names (since start).
+    senders: Vec<String>,
 }
 
 impl EventLog {
@@ -223,7 +286,13 @@ impl EventLog {
                 id,
                 name,
                 configured,
-            } => tracing::debug!(id, name, configured, "VRPN server sender"),
+            } => {
+                tracing::debug!(id, name, configured, "VRPN server sender");
+                if self.senders.len() < MAX_SENDER_NAMES && !self.senders.iter().any(|s| s == name)
+                {
+                    self.senders.push(name.to_owned());
+                }
+            }
             ClientEvent::Malformed(error) => {
                 if self.malformed {
                     tracing::debug!(%error, "malformed VRPN message dropped");
@@ -241,6 +310,19 @@ impl EventLog {
                         "VRPN report of a tracker sensor no vrpn.sensors entry maps, ignored \
                          (the server's sender names are logged at debug level; further ones \
                          are only counted)"
+                    );
+                }
+            }
+            ClientEvent::BadPose { body, error } => {
+                if self.bad_pose.iter().any(|b| b == body) {
+                    tracing::debug!(body, %error, "unusable VRPN pose");
+                } else {
+                    self.bad_pose.push(body.to_owned());
+                    tracing::warn!(
+                        body,
+                        %error,
+                        "unusable VRPN pose: body flagged not tracked, the rest of the frame \
+                         kept (further ones of this body at debug level)"
                     );
                 }
             }
@@ -338,26 +420,122 @@ fn open(host: &str, port: u16, source: &VrpnSource) -> io::Result<(TcpStream, So
     Ok((stream, peer))
 }
 
-/// Opens the mocap publisher on `bus`, calls `on_ready`, then runs the VRPN client (see the
-/// module doc) until `shutdown` is set; returns the counters. Only a missing `[vrpn]` table or
-/// the bus stops it; server trouble is retried forever.
+/// The silence report of the VRPN stream, logged and published as a trial event.
+fn report_silence(
+    report: Report,
+    config: &IngestConfig,
+    vrpn: &VrpnConfig,
+    source: &VrpnSource,
+    notes: &mut Notes,
+) {
+    let server = vrpn.server.as_str();
+    let body_name = |i: usize| config.bodies.get(i).map_or("?", String::as_str);
+    let tracker_of = |body: &str| {
+        vrpn.sensors
+            .iter()
+            .find(|s| s.body == body)
+            .map_or("?", |s| s.tracker_name())
+    };
+    match report {
+        Report::StreamSilent { for_ns } => {
+            tracing::warn!(
+                server,
+                connected = source.is_streaming(),
+                "no VRPN report for {:.1} s from {server} ({}): is the server streaming, and \
+                 are the trackers in vrpn.sensors its own?",
+                secs(for_ns),
+                if source.is_streaming() {
+                    "connected"
+                } else {
+                    "not connected"
+                }
+            );
+            notes.note(&format!(
+                "no VRPN report for {:.0} s from {server}",
+                secs(for_ns)
+            ));
+        }
+        Report::StreamBack { after_ns } => {
+            tracing::info!(server, "VRPN reports again after {:.1} s", secs(after_ns));
+            notes.note(&format!("VRPN reports again after {:.1} s", secs(after_ns)));
+        }
+        Report::BodySilent { body, for_ns } => {
+            let name = body_name(body);
+            let tracker = tracker_of(name);
+            tracing::warn!(
+                body = name,
+                tracker,
+                server_senders = ?source.server_senders(),
+                "body {name:?} (VRPN tracker {tracker:?}) not reported for {:.1} s while \
+                 others are (flagged not tracked): is the tracker's name the server's, and is \
+                 the body in view?",
+                secs(for_ns)
+            );
+            notes.note(&format!(
+                "body {name:?} (tracker {tracker:?}) not reported for {:.0} s",
+                secs(for_ns)
+            ));
+        }
+        Report::BodyBack { body, after_ns } => {
+            let name = body_name(body);
+            tracing::info!(
+                body = name,
+                "body reported again after {:.1} s",
+                secs(after_ns)
+            );
+            notes.note(&format!(
+                "body {name:?} reported again after {:.1} s",
+                secs(after_ns)
+            ));
+        }
+    }
+}
+
+/// Feeds the bodies `source` reported since the last look to the silence watch, reporting what
+/// ends.
+fn note_reported(
+    source: &mut VrpnSource,
+    silence: &mut Silence,
+    now_ns: u64,
+    mut say: impl FnMut(Report, &VrpnSource),
+) {
+    let reported = source.take_reported();
+    if reported == 0 {
+        return;
+    }
+    if let Some(r) = silence.stream_seen(now_ns) {
+        say(r, source);
+    }
+    for body in (0..64).filter(|b| reported & (1 << b) != 0) {
+        if let Some(r) = silence.body_seen(body, now_ns) {
+            say(r, source);
+        }
+    }
+}
+
+/// Opens the mocap and events publishers on `bus`, calls `on_ready`, then runs the VRPN client
+/// (see the module doc) until `shutdown` is set; returns the counters. Only a missing `[vrpn]`
+/// table or the bus stops it; server trouble is retried forever.
 pub fn run(
     config: &IngestConfig,
     bus: &Bus,
     shutdown: &AtomicBool,
     on_ready: impl FnOnce(),
-) -> Result<VrpnStats, VrpnRunError> {
+) -> Result<Summary<VrpnStats>, VrpnRunError> {
     let vrpn = config.vrpn.as_ref().ok_or(VrpnRunError::NotConfigured)?;
     let (host, port) = vrpn.server_host_port()?;
     let mut sink = Sink {
         publisher: bus.mocap_publisher()?,
         warned: false,
     };
-    let mut source = VrpnSource::new(&config.bodies, vrpn);
+    let mut notes = Notes::open(bus)?;
+    let mut settings = vrpn.client_settings();
+    settings.max_position_m = config.position_limit_m;
+    let mut source = VrpnSource::with_settings(&config.bodies, &settings);
     let mut frame = MocapFrame::EMPTY;
     let reconnect_min = vrpn.reconnect_min()?;
     let reconnect_max = vrpn.reconnect_max()?;
-    let silence = vrpn.silence_timeout()?;
+    let silence_timeout = vrpn.silence_timeout()?;
     let rate_period = vrpn.rate_period()?;
     let heartbeat = match rate_period {
         Some(period) => period,
@@ -373,6 +551,11 @@ pub fn run(
     let mut stream: Option<TcpStream> = None;
     let mut last_bytes = start;
     let mut warned_connect = false;
+    let mut silence = Silence::new(
+        config.bodies.len(),
+        REPORT_AFTER.as_nanos() as u64,
+        monotonic_ns(),
+    );
     tracing::info!(
         server = %vrpn.server,
         trackers = ?source.trackers(),
@@ -389,7 +572,7 @@ pub fn run(
                 Ok((s, peer)) => {
                     tracing::info!(%peer, "VRPN connected, handshake pending");
                     source.connection_opened();
-                    last_bytes = now;
+                    last_bytes = Instant::now();
                     warned_connect = false;
                     stream = Some(s);
                 }
@@ -403,15 +586,16 @@ pub fn run(
                             server = %vrpn.server,
                             error = %e,
                             retry_in = ?backoff,
-                            "VRPN connect failed (retrying with backoff; further failures at debug level)"
+                            "VRPN connect failed (retrying; further failures at debug level)"
                         );
                     }
-                    next_attempt = now + backoff;
+                    next_attempt = Instant::now() + backoff;
                     backoff = (backoff * 2).min(reconnect_max);
                 }
             }
         }
 
+        let now = Instant::now();
         let mut deadline = next_frame.min(now + RECEIVE_TIMEOUT);
         if !stats_interval.is_zero() {
             deadline = deadline.min(next_stats);
@@ -419,10 +603,15 @@ pub fn run(
         if stream.is_none() {
             deadline = deadline.min(next_attempt);
         }
+        if let Some(due_ns) = source.cycle_deadline_ns() {
+            let left = Duration::from_nanos(due_ns.saturating_sub(monotonic_ns()));
+            deadline = deadline.min(now + left);
+        }
         let wait = deadline
             .saturating_duration_since(now)
             .max(Duration::from_millis(1));
         let mut drop_reason: Option<String> = None;
+        let published = source.stats().frames_published;
         match stream.as_mut() {
             None => std::thread::sleep(wait),
             Some(s) => {
@@ -434,12 +623,8 @@ pub fn run(
                     Ok(n) => {
                         let receive_time_ns = monotonic_ns();
                         last_bytes = Instant::now();
-                        let published = source.stats().frames_published;
                         let result = source
                             .received(n, receive_time_ns, &mut frame, &mut |f| sink.publish(f));
-                        if source.stats().frames_published != published && rate_period.is_none() {
-                            next_frame = Instant::now() + heartbeat;
-                        }
                         if source.is_streaming() {
                             backoff = reconnect_min;
                         }
@@ -455,15 +640,34 @@ pub fn run(
                                 | io::ErrorKind::Interrupted
                         ) =>
                     {
-                        if let Some(silence) = silence {
-                            if last_bytes.elapsed() >= silence {
-                                drop_reason = Some(format!("no byte for {silence:?}"));
+                        if let Some(timeout) = silence_timeout {
+                            if last_bytes.elapsed() >= timeout {
+                                drop_reason = Some(format!("no byte for {timeout:?}"));
                             }
                         }
                     }
                     Err(e) => drop_reason = Some(format!("read failed: {e}")),
                 }
             }
+        }
+        // A cycle waiting for a tracker that did not report goes out at its deadline.
+        source.poll(monotonic_ns(), &mut frame, &mut |f| sink.publish(f));
+        note_reported(&mut source, &mut silence, monotonic_ns(), |r, source| {
+            report_silence(r, config, vrpn, source, &mut notes)
+        });
+        // Keep-alive: the pings of a streaming connection.
+        if drop_reason.is_none() {
+            if let (Some(s), Some(ping)) = (
+                stream.as_mut(),
+                source.keepalive(monotonic_ns(), Timestamp::now()),
+            ) {
+                if let Err(e) = s.write_all(ping) {
+                    drop_reason = Some(format!("ping write failed: {e}"));
+                }
+            }
+        }
+        if source.stats().frames_published != published && rate_period.is_none() {
+            next_frame = Instant::now() + heartbeat;
         }
         if let Some(reason) = drop_reason {
             tracing::warn!(%reason, retry_in = ?backoff, "VRPN connection dropped; bodies not tracked until it is back");
@@ -486,10 +690,19 @@ pub fn run(
                 next_frame = now + heartbeat;
             }
         }
+        silence.poll(monotonic_ns(), |r| {
+            report_silence(r, config, vrpn, &source, &mut notes)
+        });
         if !stats_interval.is_zero() && now >= next_stats {
             tracing::debug!(stats = %source.stats(), connected = source.is_streaming(), "VRPN ingest counters");
             next_stats += stats_interval;
         }
     }
-    Ok(*source.stats())
+    Ok(Summary {
+        stats: *source.stats(),
+        bad_poses: source
+            .bad_poses_by_body()
+            .map(|(name, n)| (name.to_owned(), n))
+            .collect(),
+    })
 }

@@ -67,11 +67,13 @@ fn handling_datagrams_allocates_nothing_good_or_bad() {
             buf
         })
         .collect();
-    let mut nan = datagrams[1].clone();
+    // A NaN in body00's trans_y (frame 1000, after every other frame): the frame is kept,
+    // that body flagged.
+    let mut nan = vec![0u8; len];
+    vicon::encode(1000, &objects, len, &mut nan).unwrap();
     nan[40..48].copy_from_slice(&f64::NAN.to_le_bytes());
     let bad: Vec<Vec<u8>> = vec![
         datagrams[1][..100].to_vec(),
-        nan,
         vec![0u8; 2],
         vec![0u8; len + 1],
     ];
@@ -95,6 +97,7 @@ fn handling_datagrams_allocates_nothing_good_or_bad() {
         }
         assert!(ingest.handle(d, stranger, 1, &mut frame) != Handled::Publish);
     }
+    assert_eq!(ingest.handle(&nan, from, 1, &mut frame), Handled::Publish);
     let after = allocations();
 
     assert_eq!(
@@ -104,6 +107,9 @@ fn handling_datagrams_allocates_nothing_good_or_bad() {
         ingest.stats().datagrams
     );
     assert!(published > 90, "published {published}");
-    assert_eq!(ingest.stats().malformed, 400);
+    assert_eq!(ingest.stats().malformed, 300);
+    assert_eq!(ingest.stats().bad_poses, 1);
     assert_eq!(frame.body_count, 32);
+    assert_eq!(frame.bodies()[0].flags, 0, "the NaN body flagged");
+    assert!(frame.bodies()[1..].iter().all(|b| b.is_tracked()));
 }

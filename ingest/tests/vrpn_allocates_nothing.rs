@@ -150,10 +150,9 @@ fn handling_vrpn_messages_allocates_nothing_good_or_bad() {
     source.fill_frame(4, &mut frame);
     let after = allocations();
     assert_eq!(after - before, 0, "allocations on the per-message path");
-    assert!(
-        frames >= 100,
-        "a frame per batch (and per buffer refill), got {frames}"
-    );
-    assert!(source.stats().malformed >= 2 * 3 * 15);
+    assert!(frames >= 100, "a frame per cycle, got {frames}");
+    // The short reports are malformed; the NaN ones are bad poses of their body.
+    assert!(source.stats().malformed >= 3 * 15);
+    assert!(source.stats().bad_poses >= 3 * 15);
     assert_eq!(frame.body_count, 32);
 }

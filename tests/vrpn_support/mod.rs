@@ -1,12 +1,16 @@
 //! Test helpers for the VRPN tests: a VRPN tracker server on 127.0.0.1 that speaks the protocol
 //! byte for byte through `onav_wire::vrpn`'s encoder (the real `onav-ingest` is
-//! tests/support's `Ingest`).
+//! tests/support's `Ingest`), and does what the reference `vrpn_server` does: it answers each
+//! client ping (`vrpn_Base ping_message`, from a sender naming one of its devices) with a pong
+//! from that device (`handle_ping`), and, as a server with one device per body, stamps each
+//! device's report with its own clock reading ([`Peer::device_cycle`]).
 
 #![allow(clippy::unwrap_used, dead_code)] // Tests may unwrap (shop rule); not every test uses all.
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -78,6 +82,12 @@ pub mod ids {
     pub const VELOCITY: i32 = 4;
     /// Type "vrpn_Tracker Pos_Quat".
     pub const POS_QUAT: i32 = 5;
+    /// Type "vrpn_Base ping_message".
+    pub const PING: i32 = 6;
+    /// Type "vrpn_Base pong_message".
+    pub const PONG: i32 = 7;
+    /// The first sender of a server with one device per body ([`super::Peer::describe_devices`]).
+    pub const FIRST_DEVICE: i32 = 10;
 }
 
 /// A listening test server.
@@ -136,12 +146,24 @@ impl Server {
 
 /// One client connection, server side.
 pub struct Peer {
-    stream: TcpStream,
+    /// The writing end, shared with the reader thread (which writes the pongs).
+    stream: Arc<Mutex<TcpStream>>,
     seq: u32,
     /// Write this many bytes at a time, pausing this long between writes (the slow server).
     pub trickle: Option<(usize, Duration)>,
     /// Names the client described (`s<id>:<name>` and `t<id>:<name>`), filled by a reader.
     pub client_names: Arc<Mutex<Vec<String>>>,
+    /// The server's devices by sender id, as described to the client (the pong's senders).
+    devices: Arc<Mutex<Vec<(i32, String)>>>,
+    /// Answer pings (the reference server does; a host that vanished does not).
+    answer: Arc<AtomicBool>,
+    /// Pings received.
+    pub pings: Arc<AtomicU64>,
+    /// Pongs written.
+    pub pongs: Arc<AtomicU64>,
+    /// The wall-clock time stamp of the client's first message (its hello, stamped as the
+    /// client connected), ns since the Unix epoch; 0 until read.
+    pub hello_stamp_ns: Arc<AtomicU64>,
 }
 
 impl Peer {
@@ -150,28 +172,87 @@ impl Peer {
     fn handshake(stream: TcpStream, trickle: Option<(usize, Duration)>) -> Peer {
         stream.set_nodelay(true).unwrap();
         stream.set_read_timeout(Some(WAIT)).unwrap();
+        let mut reader = stream.try_clone().unwrap();
         let mut peer = Peer {
-            stream,
+            stream: Arc::new(Mutex::new(stream)),
             seq: 0,
             trickle,
             client_names: Arc::new(Mutex::new(Vec::new())),
+            devices: Arc::new(Mutex::new(vec![
+                (ids::WAND, "Wand".to_owned()),
+                (ids::TRACKER0, "Tracker0".to_owned()),
+            ])),
+            answer: Arc::new(AtomicBool::new(true)),
+            pings: Arc::new(AtomicU64::new(0)),
+            pongs: Arc::new(AtomicU64::new(0)),
+            hello_stamp_ns: Arc::new(AtomicU64::new(0)),
         };
         assert!(peer.write(&vrpn::encode_cookie(0)), "server cookie");
         let mut cookie = [0u8; vrpn::COOKIE_SIZE];
-        peer.stream.read_exact(&mut cookie).expect("client cookie");
+        reader.read_exact(&mut cookie).expect("client cookie");
         let c = vrpn::check_cookie(&cookie).expect("the client's cookie is VRPN 07");
         assert_eq!(c.log_mode, 0, "the client asks for no logging");
         let names = Arc::clone(&peer.client_names);
-        let mut reader = peer.stream.try_clone().unwrap();
+        let writer = Arc::clone(&peer.stream);
+        let devices = Arc::clone(&peer.devices);
+        let answer = Arc::clone(&peer.answer);
+        let (pings, pongs) = (Arc::clone(&peer.pings), Arc::clone(&peer.pongs));
+        let hello_stamp = Arc::clone(&peer.hello_stamp_ns);
         std::thread::spawn(move || {
+            // The client's own ids, as its descriptions name them (vrpn_TranslationTable).
+            let mut senders = std::collections::HashMap::<i32, String>::new();
+            let mut types = std::collections::HashMap::<i32, String>::new();
             let mut buf = Vec::new();
             let mut chunk = [0u8; 4096];
             while let Ok(n @ 1..) = reader.read(&mut chunk) {
                 buf.extend_from_slice(&chunk[..n]);
                 while let Ok((m, used)) = vrpn::decode(&buf) {
+                    let _ = hello_stamp.compare_exchange(
+                        0,
+                        m.time.as_ns(),
+                        Ordering::SeqCst,
+                        Ordering::SeqCst,
+                    );
                     let name = match m.body {
-                        MessageBody::SenderDescription { id, name } => format!("s{id}:{name}"),
-                        MessageBody::TypeDescription { id, name } => format!("t{id}:{name}"),
+                        MessageBody::SenderDescription { id, name } => {
+                            senders.insert(id, name.to_owned());
+                            format!("s{id}:{name}")
+                        }
+                        MessageBody::TypeDescription { id, name } => {
+                            types.insert(id, name.to_owned());
+                            format!("t{id}:{name}")
+                        }
+                        MessageBody::User {
+                            type_id, sender, ..
+                        } if types.get(&type_id).map(String::as_str) == Some(vrpn::PING_TYPE) => {
+                            pings.fetch_add(1, Ordering::SeqCst);
+                            // handle_ping: the device of that name answers from its own sender.
+                            let device = senders.get(&sender).and_then(|name| {
+                                devices
+                                    .lock()
+                                    .unwrap()
+                                    .iter()
+                                    .find(|(_, d)| d == name)
+                                    .map(|(id, _)| *id)
+                            });
+                            if let (Some(id), true) = (device, answer.load(Ordering::SeqCst)) {
+                                let mut pong = [0u8; vrpn::HEADER_LEN];
+                                let message = Message {
+                                    time: Timestamp::now(),
+                                    seq: 0,
+                                    body: MessageBody::User {
+                                        type_id: ids::PONG,
+                                        sender: id,
+                                        payload: &[],
+                                    },
+                                };
+                                let n = vrpn::encode(&message, &mut pong).unwrap();
+                                if writer.lock().unwrap().write_all(&pong[..n]).is_ok() {
+                                    pongs.fetch_add(1, Ordering::SeqCst);
+                                }
+                            }
+                            format!("ping from s{sender}")
+                        }
                         other => format!("{other:?}"),
                     };
                     names.lock().unwrap().push(name);
@@ -182,13 +263,20 @@ impl Peer {
         peer
     }
 
+    /// Whether pings are answered from now on (a host that vanished answers nothing).
+    pub fn answer_pings(&self, answer: bool) {
+        self.answer.store(answer, Ordering::SeqCst);
+    }
+
     /// Writes bytes, trickled when asked to. Returns false once the client is gone.
     pub fn write(&mut self, bytes: &[u8]) -> bool {
+        // One lock for the whole write: a pong never lands inside a message.
+        let mut stream = self.stream.lock().unwrap();
         match self.trickle {
-            None => self.stream.write_all(bytes).is_ok(),
+            None => stream.write_all(bytes).is_ok(),
             Some((chunk, pause)) => {
                 for part in bytes.chunks(chunk.max(1)) {
-                    if self.stream.write_all(part).is_err() {
+                    if stream.write_all(part).is_err() {
                         return false;
                     }
                     std::thread::sleep(pause);
@@ -235,12 +323,81 @@ impl Peer {
             .chain([
                 (ids::VELOCITY, "vrpn_Tracker Velocity"),
                 (ids::POS_QUAT, vrpn::POS_QUAT_TYPE),
+                (ids::PING, vrpn::PING_TYPE),
+                (ids::PONG, vrpn::PONG_TYPE),
             ])
             .collect();
         for (id, name) in types {
             wire.extend(self.encode(t, MessageBody::TypeDescription { id, name }));
         }
         self.write(&wire)
+    }
+
+    /// The names of a server with one device per body (`vrpn_server` with a tracker per body,
+    /// or Vicon Tracker and Motive, which serve each object as a tracker of its own), sender
+    /// ids from [`ids::FIRST_DEVICE`], then the types as [`Peer::describe`] sends them.
+    pub fn describe_devices(&mut self, devices: &[&str]) -> bool {
+        let t = time_of(0);
+        let mut wire = Vec::new();
+        wire.extend(self.encode(
+            t,
+            MessageBody::SenderDescription {
+                id: 0,
+                name: vrpn::CONTROL_SENDER,
+            },
+        ));
+        let mut table = self.devices.lock().unwrap().clone();
+        for (i, name) in devices.iter().enumerate() {
+            let id = ids::FIRST_DEVICE + i as i32;
+            table.push((id, (*name).to_owned()));
+            wire.extend(self.encode(t, MessageBody::SenderDescription { id, name }));
+        }
+        *self.devices.lock().unwrap() = table;
+        for (id, name) in [
+            (ids::POS_QUAT, vrpn::POS_QUAT_TYPE),
+            (ids::PING, vrpn::PING_TYPE),
+            (ids::PONG, vrpn::PONG_TYPE),
+        ] {
+            wire.extend(self.encode(t, MessageBody::TypeDescription { id, name }));
+        }
+        self.write(&wire)
+    }
+
+    /// Cycle `k` as the reference server sends it with one device per body: each device
+    /// (sender [`ids::FIRST_DEVICE`] + i, sensor 0) stamps its report with its own clock
+    /// reading (`i` microseconds after the cycle's), and each goes out in a write of its own
+    /// (a device's mainloop, then the connection's). Device `i` is at `pos(k, i)`.
+    pub fn device_cycle(
+        &mut self,
+        k: u64,
+        devices: usize,
+        pos: fn(u64, usize) -> [f64; 3],
+    ) -> bool {
+        for i in 0..devices {
+            let base = time_of(k);
+            let time = Timestamp {
+                sec: base.sec,
+                usec: base.usec + i as u32,
+            };
+            let payload = PosQuat {
+                sensor: 0,
+                pos: pos(k, i),
+                quat_xyzw: [0.0, 0.0, 0.0, 1.0],
+            }
+            .encode();
+            let bytes = self.encode(
+                time,
+                MessageBody::User {
+                    type_id: ids::POS_QUAT,
+                    sender: ids::FIRST_DEVICE + i as i32,
+                    payload: &payload,
+                },
+            );
+            if !self.write(&bytes) {
+                return false;
+            }
+        }
+        true
     }
 
     /// A Pos_Quat report message.
@@ -312,7 +469,9 @@ impl Drop for Peer {
     /// Closes the connection for both directions (the reader thread holds a clone of the socket,
     /// so dropping alone would not).
     fn drop(&mut self) {
-        let _ = self.stream.shutdown(std::net::Shutdown::Both);
+        if let Ok(stream) = self.stream.lock() {
+            let _ = stream.shutdown(std::net::Shutdown::Both);
+        }
     }
 }
 
@@ -327,6 +486,37 @@ pub fn write_config(dir: &Path, port: u16, extra: &str) -> PathBuf {
              [vrpn]\nserver = \"127.0.0.1:{port}\"\n\
              sensors = [\n  {{ tracker = \"Tracker0\", sensor = 0, body = \"jackal\" }},\n  \
              {{ tracker = \"Tracker0@127.0.0.1\", sensor = 1, body = \"h1\" }},\n]\n{extra}\n"
+        ),
+    )
+    .expect("write config");
+    path
+}
+
+/// A bare ingest config for a server with one device per body: `server` (any of VRPN's forms),
+/// bodies `bodies`, tracker `trackers[i]` sensor 0 as `bodies[i]`, with `extra` lines added to
+/// the `[vrpn]` table (and `top` lines to the ingest table).
+pub fn write_devices_config(
+    dir: &Path,
+    server: &str,
+    bodies: &[&str],
+    trackers: &[&str],
+    top: &str,
+    extra: &str,
+) -> PathBuf {
+    let path = dir.join("ingest.toml");
+    let names: Vec<String> = bodies.iter().map(|b| format!("{b:?}")).collect();
+    let sensors: Vec<String> = bodies
+        .iter()
+        .zip(trackers)
+        .map(|(b, t)| format!("  {{ tracker = {t:?}, sensor = 0, body = {b:?} }},"))
+        .collect();
+    std::fs::write(
+        &path,
+        format!(
+            "source_kind = \"vrpn\"\nbodies = [{}]\nstats_interval_s = 0\n{top}\n\n\
+             [vrpn]\nserver = {server:?}\nsensors = [\n{}\n]\n{extra}\n",
+            names.join(", "),
+            sensors.join("\n")
         ),
     )
     .expect("write config");

@@ -26,10 +26,13 @@
 //! there are is an error, whether the datagram ends or the "items" would be
 //! read out of the padding); an object's `data_size` must be exactly 72; an
 //! unknown item is skipped by its `data_size` only if those bytes are present;
-//! bytes after the last item are padding and are ignored. Non-finite numbers,
-//! translations beyond [`MAX_TRANSLATION_MM`], angles beyond
-//! [`MAX_ANGLE_RAD`], empty, non-UTF-8 or repeated names are errors, so a
-//! malformed datagram is dropped whole and counted, never half used.
+//! bytes after the last item are padding and are ignored. Empty, non-UTF-8 or
+//! repeated names are errors, so a malformed datagram is dropped whole and
+//! counted, never half used. A number that is NaN or infinite, a translation
+//! beyond [`MAX_TRANSLATION_MM`] or an angle beyond [`MAX_ANGLE_RAD`] spoils
+//! only its own object: the object is kept with a [`PoseFault`]
+//! ([`ViconObject::fault`]) and the rest of the datagram is good (ingest flags
+//! that body not tracked and counts it, docs/mocap.md).
 //! Parsing allocates nothing: the output is a fixed-capacity
 //! [`ViconDatagram`] of at most [`MAX_OBJECTS`] objects, reused by the caller.
 //!
@@ -132,6 +135,27 @@ pub fn check_name(name: &str) -> Result<(), NameError> {
     }
 }
 
+/// Why an object's pose cannot be used: its number `field` (`trans_x` ... `rot_z`) is NaN or
+/// infinite, or finite but out of range (wrong units or garbage). The datagram is kept; only
+/// this object's pose is spoilt.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum PoseFault {
+    /// A number is NaN or infinite.
+    #[error("non-finite {field}")]
+    NonFinite {
+        /// Which number (`trans_x` ... `rot_z`).
+        field: &'static str,
+    },
+    /// A number is finite but out of range (translation beyond 1 km, angle beyond 2 pi).
+    #[error("{field} = {value} out of range")]
+    OutOfRange {
+        /// Which number.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+}
+
 /// One object of a datagram, in the stream's own units (mm, Euler XYZ radians).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ViconObject {
@@ -143,6 +167,8 @@ pub struct ViconObject {
     pub translation_mm: [f64; 3],
     /// Orientation, Euler XYZ radians (`R = Rx * Ry * Rz`, see the module doc).
     pub rotation_rad: [f64; 3],
+    /// Why the parsed pose is unusable, if it is (the first bad number).
+    fault: Option<PoseFault>,
 }
 
 impl ViconObject {
@@ -152,7 +178,15 @@ impl ViconObject {
         name_len: 0,
         translation_mm: [0.0; 3],
         rotation_rad: [0.0; 3],
+        fault: None,
     };
+
+    /// Why the pose [`parse`] read is unusable (a NaN, infinite or out-of-range number), or
+    /// `None`: then the pose is finite and in range. Objects made with [`ViconObject::new`]
+    /// have none (their numbers are not checked).
+    pub fn fault(&self) -> Option<PoseFault> {
+        self.fault
+    }
 
     /// An object from the stream's own units. The numbers are not checked, so a
     /// fake Vicon can send NaN on purpose; the name is.
@@ -364,24 +398,6 @@ pub enum ViconError {
         /// Index of the earlier item with that name.
         first: u8,
     },
-    /// A number is NaN or infinite.
-    #[error("object item {item} has a non-finite {field}")]
-    NonFinite {
-        /// Index of the item.
-        item: u8,
-        /// Which number (`trans_x` ... `rot_z`).
-        field: &'static str,
-    },
-    /// A number is finite but out of range (translation beyond 1 km, angle beyond 2 pi: wrong units or garbage).
-    #[error("object item {item} has {field} = {value}, out of range")]
-    OutOfRange {
-        /// Index of the item.
-        item: u8,
-        /// Which number.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
 }
 
 /// Names of the six numbers of an object, in wire order.
@@ -470,6 +486,7 @@ fn parse_object(item: u8, data: &[u8]) -> Result<ViconObject, ViconError> {
     }
     core::str::from_utf8(&raw_name[..name_len]).map_err(|_| ViconError::NameNotUtf8 { item })?;
     let mut values = [0.0f64; 6];
+    let mut fault = None;
     for (i, value) in values.iter_mut().enumerate() {
         *value = read_f64(data, NAME_LEN + 8 * i);
         let limit = if i < 3 {
@@ -477,16 +494,12 @@ fn parse_object(item: u8, data: &[u8]) -> Result<ViconObject, ViconError> {
         } else {
             MAX_ANGLE_RAD
         };
-        if !value.is_finite() {
-            return Err(ViconError::NonFinite {
-                item,
-                field: FIELDS[i],
-            });
-        }
-        if value.abs() > limit {
-            return Err(ViconError::OutOfRange {
-                item,
-                field: FIELDS[i],
+        let field = FIELDS[i];
+        if fault.is_none() && !value.is_finite() {
+            fault = Some(PoseFault::NonFinite { field });
+        } else if fault.is_none() && value.abs() > limit {
+            fault = Some(PoseFault::OutOfRange {
+                field,
                 value: *value,
             });
         }
@@ -494,6 +507,7 @@ fn parse_object(item: u8, data: &[u8]) -> Result<ViconObject, ViconError> {
     let mut object = ViconObject {
         translation_mm: [values[0], values[1], values[2]],
         rotation_rad: [values[3], values[4], values[5]],
+        fault,
         ..ViconObject::EMPTY
     };
     object.name[..name_len].copy_from_slice(&raw_name[..name_len]);
@@ -837,44 +851,55 @@ mod tests {
     }
 
     #[test]
-    fn nan_and_infinity_are_errors_naming_the_field() {
+    fn nan_and_infinity_spoil_only_their_object_naming_the_field() {
         for (i, field) in FIELDS.iter().enumerate() {
             for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
                 let mut values = [0.0; 6];
                 values[i] = bad;
-                let bytes = Builder::new(1, 2)
-                    .object("ok", [0.0; 6])
+                let bytes = Builder::new(1, 3)
+                    .object("ok", [1000.0, 0.0, 0.0, 0.0, 0.0, 0.0])
                     .object("robot", values)
+                    .object("also_ok", [0.0; 6])
                     .pad_to(256)
                     .bytes();
+                let d = parsed(&bytes).unwrap();
+                assert_eq!(d.objects().len(), 3);
                 assert_eq!(
-                    parsed(&bytes).unwrap_err(),
-                    ViconError::NonFinite { item: 1, field }
+                    d.object_by_name("robot").unwrap().fault(),
+                    Some(PoseFault::NonFinite { field })
                 );
+                let ok = d.object_by_name("ok").unwrap();
+                assert_eq!((ok.fault(), ok.position_m()), (None, [1.0, 0.0, 0.0]));
+                assert_eq!(d.object_by_name("also_ok").unwrap().fault(), None);
             }
         }
     }
 
     #[test]
-    fn out_of_range_numbers_are_errors() {
-        let bytes = Builder::new(1, 1)
+    fn out_of_range_numbers_spoil_only_their_object() {
+        let bytes = Builder::new(1, 2)
             .object("robot", [2.0e6, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .object("h1", [0.0; 6])
             .bytes();
-        assert!(matches!(
-            parsed(&bytes).unwrap_err(),
-            ViconError::OutOfRange {
+        let d = parsed(&bytes).unwrap();
+        assert_eq!(
+            d.object_by_name("robot").unwrap().fault(),
+            Some(PoseFault::OutOfRange {
                 field: "trans_x",
-                ..
-            }
-        ));
+                value: 2.0e6
+            })
+        );
+        assert_eq!(d.object_by_name("h1").unwrap().fault(), None);
         // 90 degrees sent as degrees, not radians.
         let bytes = Builder::new(1, 1)
             .object("robot", [0.0, 0.0, 0.0, 0.0, 0.0, 90.0])
             .bytes();
-        assert!(matches!(
-            parsed(&bytes).unwrap_err(),
-            ViconError::OutOfRange { field: "rot_z", .. }
-        ));
+        let fault = parsed(&bytes).unwrap().objects()[0].fault();
+        assert!(
+            matches!(fault, Some(PoseFault::OutOfRange { field: "rot_z", .. })),
+            "{fault:?}"
+        );
+        assert_eq!(fault.unwrap().to_string(), "rot_z = 90 out of range");
     }
 
     #[test]
@@ -929,14 +954,14 @@ mod tests {
         parse(&good, &mut d).unwrap();
         let bad = Builder::new(2, 2)
             .object("a", [0.0; 6])
-            .object("b", [f64::NAN; 6])
+            .object("", [0.0; 6])
             .bytes();
         assert!(parse(&bad, &mut d).is_err());
         assert!(d.objects().is_empty());
     }
 
     #[test]
-    fn mutated_and_random_datagrams_never_panic_and_never_yield_bad_numbers() {
+    fn mutated_and_random_datagrams_never_panic_and_never_yield_bad_numbers_unflagged() {
         // xorshift64*: deterministic, no dependency.
         let mut state = 0x9E37_79B9_7F4A_7C15u64;
         let mut next = move || {
@@ -970,6 +995,10 @@ mod tests {
                 accepted += 1;
                 for o in d.objects() {
                     assert!(!o.name().is_empty());
+                    if o.fault().is_some() {
+                        // Kept with its fault: ingest flags that body and never uses the pose.
+                        continue;
+                    }
                     assert!(o
                         .translation_mm
                         .iter()

@@ -76,6 +76,15 @@
 //! offset 32  f64 quat[4]    unit quaternion in x, y, z, w order (quat.h: Q_X=0 .. Q_W=3)
 //! ```
 //!
+//! # Keep-alive: ping and pong
+//!
+//! Every VRPN device (`vrpn_BaseClass::init`) registers the types [`PING_TYPE`]
+//! (`"vrpn_Base ping_message"`) and [`PONG_TYPE`] (`"vrpn_Base pong_message"`). A client device
+//! (`client_mainloop`) sends a ping, zero-length, from its own sender (`Tracker0`), and the
+//! server's device of that name answers each ping with a zero-length pong from *its* sender
+//! (`handle_ping`, registered by `server_mainloop`): so a server that has nothing to report
+//! still says it is there. The ids on the wire are each side's own, as for every message.
+//!
 //! # Never trusting a length
 //!
 //! [`frame_len`] reads only the length word and bounds it (`24 <= len <= 24 + MAX_PAYLOAD_LEN`);
@@ -147,6 +156,11 @@ pub const DISCONNECT_MESSAGE: i32 = -5;
 pub const POS_QUAT_TYPE: &str = "vrpn_Tracker Pos_Quat";
 /// Bytes of a [`POS_QUAT_TYPE`] payload.
 pub const POS_QUAT_LEN: usize = 64;
+/// The keep-alive request a client device sends (`vrpn_BaseClass`: zero-length payload, from the
+/// device's sender); the server's device of that name answers with a [`PONG_TYPE`].
+pub const PING_TYPE: &str = "vrpn_Base ping_message";
+/// The answer to a [`PING_TYPE`] (zero-length payload, from the server device's sender).
+pub const PONG_TYPE: &str = "vrpn_Base pong_message";
 /// The sender every connection registers first (`vrpn_CONTROL`).
 pub const CONTROL_SENDER: &str = "VRPN Control";
 /// The four local notification types every connection registers first, in order.
@@ -158,8 +172,9 @@ pub const CONTROL_TYPES: [&str; 4] = [
 ];
 /// Largest |coordinate| of a report accepted, metres (1 km; anything larger is garbage).
 pub const MAX_POSITION_M: f64 = 1000.0;
-/// A report quaternion's norm must lie within `[1 / MAX_QUAT_NORM_RATIO, MAX_QUAT_NORM_RATIO]`.
-pub const MAX_QUAT_NORM_RATIO: f64 = 1.5;
+/// A report quaternion is near unit when its norm is within this of 1 (Vicon Tracker and Motive
+/// send unit quaternions; 10 % off is garbage, not rounding).
+pub const MAX_QUAT_NORM_ERROR: f64 = 0.1;
 
 /// `len` rounded up to the alignment.
 pub const fn padded(len: usize) -> usize {
@@ -207,8 +222,8 @@ pub enum VrpnError {
     /// A tracker report has a NaN or infinite number.
     #[error("tracker report has a non-finite number")]
     NotFinite,
-    /// A tracker report position is beyond 1 km.
-    #[error("tracker report position beyond {MAX_POSITION_M} m")]
+    /// A tracker report position is beyond 1 km (or the configured bound).
+    #[error("tracker report position out of range")]
     OutOfRange,
     /// A tracker report quaternion is far from unit norm.
     #[error("tracker report quaternion norm {0} is not near 1")]
@@ -612,8 +627,18 @@ pub struct PosQuat {
 
 impl PosQuat {
     /// Decodes a report payload (exactly 64 bytes), refusing a negative sensor, non-finite
-    /// numbers, positions beyond [`MAX_POSITION_M`] and quaternions far from unit norm.
+    /// numbers, positions beyond [`MAX_POSITION_M`] and quaternions far from unit norm
+    /// ([`PosQuat::read`] then [`PosQuat::check`]).
     pub fn decode(payload: &[u8]) -> Result<PosQuat, VrpnError> {
+        let report = PosQuat::read(payload)?;
+        report.check(MAX_POSITION_M)?;
+        Ok(report)
+    }
+
+    /// Reads a report payload (exactly 64 bytes, a sensor that is not negative) without judging
+    /// its numbers: a client that knows the sensor can flag that one body when they are bad
+    /// ([`PosQuat::check`]) instead of losing track of which body the report was.
+    pub fn read(payload: &[u8]) -> Result<PosQuat, VrpnError> {
         if payload.len() != POS_QUAT_LEN {
             return Err(VrpnError::BadReportLength(payload.len()));
         }
@@ -628,21 +653,37 @@ impl PosQuat {
             be_f64(payload, 48),
             be_f64(payload, 56),
         ];
-        if !pos.iter().chain(&quat_xyzw).all(|v| v.is_finite()) {
-            return Err(VrpnError::NotFinite);
-        }
-        if pos.iter().any(|v| v.abs() > MAX_POSITION_M) {
-            return Err(VrpnError::OutOfRange);
-        }
-        let norm = quat_xyzw.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if !(1.0 / MAX_QUAT_NORM_RATIO..=MAX_QUAT_NORM_RATIO).contains(&norm) {
-            return Err(VrpnError::BadQuaternion(norm));
-        }
         Ok(PosQuat {
             sensor,
             pos,
             quat_xyzw,
         })
+    }
+
+    /// Whether the report's pose is usable: every number finite, every coordinate within
+    /// `max_position_m` (at most [`MAX_POSITION_M`]), the quaternion's norm within
+    /// [`MAX_QUAT_NORM_ERROR`] of 1.
+    pub fn check(&self, max_position_m: f64) -> Result<(), VrpnError> {
+        if !self
+            .pos
+            .iter()
+            .chain(&self.quat_xyzw)
+            .all(|v| v.is_finite())
+        {
+            return Err(VrpnError::NotFinite);
+        }
+        if self
+            .pos
+            .iter()
+            .any(|v| v.abs() > max_position_m.min(MAX_POSITION_M))
+        {
+            return Err(VrpnError::OutOfRange);
+        }
+        let norm = self.quat_xyzw.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > MAX_QUAT_NORM_ERROR {
+            return Err(VrpnError::BadQuaternion(norm));
+        }
+        Ok(())
     }
 
     /// The 64-byte payload, as `vrpn_Tracker::encode_to` writes it (the pad word repeats the
@@ -991,6 +1032,27 @@ mod tests {
         assert_eq!(
             with(&|r| r.quat_xyzw = [0.0; 4]),
             Err(VrpnError::BadQuaternion(0.0))
+        );
+        assert_eq!(
+            with(&|r| r.quat_xyzw = [0.0, 0.0, 0.0, 2.0]),
+            Err(VrpnError::BadQuaternion(2.0))
+        );
+        // Read without judging the numbers, then checked against a bound of the caller's.
+        let far = PosQuat {
+            pos: [50.0, 0.0, 0.0],
+            ..good
+        };
+        assert_eq!(PosQuat::read(&far.encode()), Ok(far));
+        assert_eq!(far.check(MAX_POSITION_M), Ok(()));
+        assert_eq!(far.check(20.0), Err(VrpnError::OutOfRange));
+        let nan = PosQuat {
+            pos: [f64::NAN, 0.0, 0.0],
+            ..good
+        };
+        assert!(PosQuat::read(&nan.encode()).is_ok());
+        assert_eq!(
+            PosQuat::read(&good.encode()[..8]),
+            Err(VrpnError::BadReportLength(8))
         );
         // Slightly off unit norm is normalised.
         let q = with(&|r| r.quat_xyzw = [0.0, 0.0, 0.0, 1.01])
