@@ -1,10 +1,10 @@
 //! Bad input (docs/faults.md) at the real `onav-ingest` and `onav-loop` processes, as real
-//! Vicon UDP datagrams from the test: a burst of 100,000 malformed datagrams, NaN and infinite
-//! poses, a robot lost for a second, frame numbers going back, frame numbers wrapping, and
-//! datagrams from a host other than the configured source. Each is counted by ingest (its
-//! `onav-ingest stats:` line), none reaches the law (every frame on the bus is valid, every
-//! command and state finite), and the loop fails safe exactly where the robot's own pose is in
-//! doubt.
+//! Vicon UDP datagrams from the test: a burst of 100,000 malformed datagrams, NaN, infinite and
+//! out-of-range poses (one bad body flagged, the rest of its datagram kept), a robot lost for a
+//! second, frame numbers going back, frame numbers wrapping, and datagrams from a host other
+//! than the configured source. Each is counted by ingest (its `onav-ingest stats:` line), none
+//! reaches the law (every frame on the bus is valid, every command and state finite), and the
+//! loop fails safe exactly where the robot's own pose is in doubt.
 
 mod common;
 mod support;
@@ -61,7 +61,8 @@ fn number_at(item: usize, field: usize) -> usize {
     HEADER_LEN + item * OBJECT_ITEM_LEN + 3 + vicon::NAME_LEN + 8 * field
 }
 
-/// One datagram that the parser must refuse, of kind `k % 11` (each certainly malformed).
+/// One datagram that the parser must refuse, of kind `k % 11` (each certainly malformed; a bad
+/// number is not among them: it spoils only its object, see the NaN drills).
 fn bad_datagram(rng: &mut Rng, k: u64) -> Vec<u8> {
     let mut d = valid_datagram(rng.next() as u32);
     match k % 11 {
@@ -77,19 +78,14 @@ fn bad_datagram(rng: &mut Rng, k: u64) -> Vec<u8> {
             d = vec![0; 1025 + rng.below(500) as usize];
             rng.fill(&mut d);
         }
-        // NaN or an infinity in one of the twelve numbers.
+        // An item of another kind whose data size runs past the end of the datagram.
         3 => {
-            let bad = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][rng.below(3) as usize];
-            let at = number_at(rng.below(2) as usize, rng.below(6) as usize);
-            d[at..at + 8].copy_from_slice(&bad.to_le_bytes());
+            let at = HEADER_LEN + OBJECT_ITEM_LEN * rng.below(2) as usize;
+            d[at] = 1 + rng.below(255) as u8;
+            d[at + 1..at + 3].copy_from_slice(&u16::MAX.to_le_bytes());
         }
-        // Wrong units: metres read as a km-scale millimetre value, or degrees as radians.
-        4 => {
-            let field = rng.below(6) as usize;
-            let value: f64 = if field < 3 { 2.0e6 } else { 400.0 };
-            let at = number_at(rng.below(2) as usize, field);
-            d[at..at + 8].copy_from_slice(&value.to_le_bytes());
-        }
+        // An item header cut short: the datagram ends one or two bytes into the second item.
+        4 => d.truncate(HEADER_LEN + OBJECT_ITEM_LEN + 1 + rng.below(2) as usize),
         // An item count larger than the items present.
         5 => d[4] = 3 + rng.below(253) as u8,
         // An object item whose data size is not 72.
@@ -346,16 +342,28 @@ fn a_burst_of_100000_bad_datagrams_is_counted_and_none_reaches_the_loop() {
     eprintln!("burst: {BAD} bad datagrams in {burst_s:.1} s, {valid} valid frames between; ingest: {stats}");
 }
 
+/// Frames on the bus with frame numbers in `from..to`.
+fn frames_numbered(drill: &Drill, from: u32, to: u32) -> Vec<MocapFrame> {
+    drill
+        .probe
+        .frames
+        .iter()
+        .filter(|f| (u64::from(from)..u64::from(to)).contains(&f.frame_number))
+        .copied()
+        .collect()
+}
+
 #[test]
-fn non_finite_poses_are_dropped_and_counted_and_a_robot_without_a_pose_fails_safe() {
+fn a_non_finite_body_is_flagged_the_rest_kept_and_a_robot_without_a_pose_fails_safe() {
     let mut drill = Drill::start("nan", "");
     let vicon = Vicon::new(drill.port, 1024);
     let mut n = drill.drive(&vicon, 1);
 
-    // A NaN or infinite human now and then (every other frame): dropped whole and counted; the
-    // robot's pose keeps coming often enough, so the loop keeps driving.
+    // A NaN or infinite human now and then (every other frame): that body flagged not tracked
+    // and counted, the frame kept; the robot's pose comes in every frame, so the loop drives.
     let events_before = drill.probe.event_log.len();
     let frames_before = drill.probe.frames.len();
+    let first_human_bad = n;
     let mut human_bad = Vec::new();
     for i in 0..20u32 {
         let mut d = valid_datagram(n + i);
@@ -368,9 +376,38 @@ fn non_finite_poses_are_dropped_and_counted_and_a_robot_without_a_pose_fails_saf
     }
     n += 20;
     drill.feed(&vicon, human_bad);
-    drill.assert_no_stale_failsafe(events_before, frames_before, "one bad frame in two");
+    drill.assert_no_stale_failsafe(events_before, frames_before, "one bad body in two frames");
+    // Every one of the 20 frames is on the bus; in the bad ones h1 is flagged (flags 0, its
+    // last good pose), and the robot in all of them is tracked where it was sent.
+    let frames = frames_numbered(&drill, first_human_bad, n);
+    assert_eq!(frames.len(), 20, "no frame dropped for one bad body");
+    for f in &frames {
+        let k = (f.frame_number - u64::from(first_human_bad)) as u32;
+        let h1 = f.body_by_name("h1").expect("h1");
+        if k % 2 == 0 {
+            assert_eq!(
+                (h1.flags, h1.pos),
+                (0, [6.0, 2.0, 0.0]),
+                "frame {k}: {h1:?}"
+            );
+        } else {
+            assert!(h1.is_tracked(), "frame {k}");
+        }
+        let robot = f.body_by_name("jackal").expect("jackal");
+        assert!(
+            robot.is_tracked() && robot.pos == [0.0; 3],
+            "frame {k}: {robot:?}"
+        );
+    }
+    assert!(drill
+        .probe
+        .cmds
+        .last()
+        .is_some_and(|c| mode(c) == DriveMode::Run));
 
-    // The robot's own pose NaN or infinite for 200 ms: no usable robot pose, failsafe, zero.
+    // The robot's own pose NaN or infinite for 200 ms: the robot flagged not tracked in each
+    // frame, failsafe at once, zero; h1 in those frames still tracked.
+    let first_robot_bad = n;
     let robot_bad: Vec<Vec<u8>> = (0..20)
         .map(|i| {
             let v = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][i % 3];
@@ -383,7 +420,13 @@ fn non_finite_poses_are_dropped_and_counted_and_a_robot_without_a_pose_fails_saf
         .probe
         .event_until(WAIT, events_before, TrialEventKind::FailsafeEntered)
         .expect("failsafe while the robot has no finite pose");
-    assert_eq!(entered.reason(), "stale input");
+    assert_eq!(entered.reason(), "robot not tracked");
+    let frames = frames_numbered(&drill, first_robot_bad, n);
+    assert_eq!(frames.len(), 20);
+    assert!(frames.iter().all(|f| {
+        f.body_by_name("jackal").is_some_and(|b| b.flags == 0)
+            && f.body_by_name("h1").is_some_and(|b| b.is_tracked())
+    }));
     let failsafe = drill
         .probe
         .cmds
@@ -399,11 +442,14 @@ fn non_finite_poses_are_dropped_and_counted_and_a_robot_without_a_pose_fails_saf
         .expect("left");
     drill.assert_clean();
     let stats = drill.ingest_stats();
+    assert_eq!(field(&stats, "malformed"), Some(0), "{stats}");
     assert_eq!(
-        field(&stats, "malformed"),
+        field(&stats, "bad_poses"),
         Some(30),
-        "10 human + 20 robot frames: {stats}"
+        "10 human + 20 robot bodies: {stats}"
     );
+    assert_eq!(field(&stats, "bad_poses[h1]"), Some(10), "{stats}");
+    assert_eq!(field(&stats, "bad_poses[jackal]"), Some(20), "{stats}");
 
     // The same on the bus itself (a sim or replay publishing a bad frame): a NaN human is left
     // out of the law, a NaN robot trips the failsafe at once, naming the cause.
@@ -453,6 +499,70 @@ fn non_finite_poses_are_dropped_and_counted_and_a_robot_without_a_pose_fails_saf
     assert_eq!(
         drill.probe.non_finite_outputs, 0,
         "a non-finite command or state"
+    );
+}
+
+#[test]
+fn an_out_of_range_body_is_flagged_and_counted_and_the_rest_of_the_frame_kept() {
+    // The lab is 20 m across: a body 25 m away is garbage.
+    let mut drill = Drill::start("range", "position_limit_m = 20\n");
+    let vicon = Vicon::new(drill.port, 1024);
+    let mut n = drill.drive(&vicon, 1);
+    let events_before = drill.probe.event_log.len();
+    let frames_before = drill.probe.frames.len();
+    let first = n;
+    // h1 25 m away (beyond position_limit_m), 2 km away (beyond 1 km, any config), its heading
+    // in degrees: one in two frames, each flagging h1 only.
+    let bad_values: [(usize, f64); 3] = [(0, 25_000.0), (1, 2.0e6), (5, 180.0)];
+    let datagrams: Vec<Vec<u8>> = (0..30u32)
+        .map(|i| {
+            let mut d = valid_datagram(n + i);
+            if i % 2 == 0 {
+                let (field, value) = bad_values[(i as usize / 2) % 3];
+                let at = number_at(1, field);
+                d[at..at + 8].copy_from_slice(&value.to_le_bytes());
+            }
+            d
+        })
+        .collect();
+    n += 30;
+    drill.feed(&vicon, datagrams);
+    drill.assert_no_stale_failsafe(events_before, frames_before, "an out-of-range human");
+    let frames = frames_numbered(&drill, first, n);
+    assert_eq!(frames.len(), 30);
+    for f in &frames {
+        let bad = (f.frame_number - u64::from(first)) % 2 == 0;
+        let h1 = f.body_by_name("h1").expect("h1");
+        assert_eq!(h1.is_tracked(), !bad, "{h1:?}");
+        if bad {
+            assert_eq!(h1.pos, [6.0, 2.0, 0.0], "last good pose");
+        }
+        assert!(f.body_by_name("jackal").is_some_and(|b| b.is_tracked()));
+    }
+    // The robot 25 m away: flagged, failsafe, the human still tracked.
+    drill.feed(
+        &vicon,
+        (0..10).map(|i| with_robot_pose(n + i, [25_000.0, 0.0, 0.0])),
+    );
+    let entered = drill
+        .probe
+        .event_until(WAIT, events_before, TrialEventKind::FailsafeEntered)
+        .expect("failsafe on a robot out of range");
+    assert_eq!(entered.reason(), "robot not tracked");
+    drill.assert_clean();
+    let stats = drill.ingest_stats();
+    assert_eq!(field(&stats, "malformed"), Some(0), "{stats}");
+    assert_eq!(field(&stats, "bad_poses[h1]"), Some(15), "{stats}");
+    assert_eq!(field(&stats, "bad_poses[jackal]"), Some(10), "{stats}");
+    assert!(
+        drill
+            .ingest
+            .stderr()
+            .all()
+            .iter()
+            .any(|l| l.contains("WARN") && l.contains("\"h1\"") && l.contains("out of range")),
+        "no warning naming h1: {}",
+        drill.ingest.stderr().text()
     );
 }
 
