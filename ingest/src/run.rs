@@ -268,8 +268,8 @@ fn report_silence(
                 secs(for_ns)
             );
             notes.note(&format!(
-                "no datagram for {:.0} s on UDP {port} from {source}",
-                secs(for_ns)
+                "no datagram for {} s on UDP {port} from {source}",
+                REPORT_AFTER.as_secs_f64()
             ));
         }
         Report::StreamBack { after_ns } => {
@@ -300,9 +300,9 @@ fn report_silence(
                 secs(for_ns)
             );
             notes.note(&format!(
-                "body {:?} not seen for {:.0} s",
+                "body {:?} not seen for {} s",
                 body_name(body),
-                secs(for_ns)
+                REPORT_AFTER.as_secs_f64()
             ));
         }
         Report::BodyBack { body, after_ns } => {

@@ -451,8 +451,8 @@ fn report_silence(
                 }
             );
             notes.note(&format!(
-                "no VRPN report for {:.0} s from {server}",
-                secs(for_ns)
+                "no VRPN report for {} s from {server}",
+                REPORT_AFTER.as_secs_f64()
             ));
         }
         Report::StreamBack { after_ns } => {
@@ -472,8 +472,8 @@ fn report_silence(
                 secs(for_ns)
             );
             notes.note(&format!(
-                "body {name:?} (tracker {tracker:?}) not reported for {:.0} s",
-                secs(for_ns)
+                "body {name:?} (tracker {tracker:?}) not reported for {} s",
+                REPORT_AFTER.as_secs_f64()
             ));
         }
         Report::BodyBack { body, after_ns } => {
