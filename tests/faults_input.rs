@@ -384,7 +384,7 @@ fn a_non_finite_body_is_flagged_the_rest_kept_and_a_robot_without_a_pose_fails_s
     for f in &frames {
         let k = (f.frame_number - u64::from(first_human_bad)) as u32;
         let h1 = f.body_by_name("h1").expect("h1");
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             assert_eq!(
                 (h1.flags, h1.pos),
                 (0, [6.0, 2.0, 0.0]),
@@ -517,7 +517,7 @@ fn an_out_of_range_body_is_flagged_and_counted_and_the_rest_of_the_frame_kept() 
     let datagrams: Vec<Vec<u8>> = (0..30u32)
         .map(|i| {
             let mut d = valid_datagram(n + i);
-            if i % 2 == 0 {
+            if i.is_multiple_of(2) {
                 let (field, value) = bad_values[(i as usize / 2) % 3];
                 let at = number_at(1, field);
                 d[at..at + 8].copy_from_slice(&value.to_le_bytes());
@@ -531,7 +531,7 @@ fn an_out_of_range_body_is_flagged_and_counted_and_the_rest_of_the_frame_kept() 
     let frames = frames_numbered(&drill, first, n);
     assert_eq!(frames.len(), 30);
     for f in &frames {
-        let bad = (f.frame_number - u64::from(first)) % 2 == 0;
+        let bad = (f.frame_number - u64::from(first)).is_multiple_of(2);
         let h1 = f.body_by_name("h1").expect("h1");
         assert_eq!(h1.is_tracked(), !bad, "{h1:?}");
         if bad {

@@ -113,7 +113,15 @@ fn a_truncated_trial_resimulates_its_closed_chunks_and_says_so() {
 
     let prefix = Prefix::unique("cutplay");
     let out = replay(
-        &["play", cut.to_str().unwrap(), "--speed", "0"],
+        // No loop here: the frames are only counted (without --wait-for-loop 0, play refuses).
+        &[
+            "play",
+            cut.to_str().unwrap(),
+            "--speed",
+            "0",
+            "--wait-for-loop",
+            "0",
+        ],
         &[("ONAV_IOX_PREFIX", prefix.as_str())],
     );
     let text = stdout(&out);

@@ -159,7 +159,15 @@ fn play_into_subscriber(source: &std::path::Path, extra: &[&str]) -> Vec<MocapFr
     let mut sub = bus.mocap_subscriber().unwrap();
     let mut child = Process::spawn(
         &Spec::new("play", bin("onav-replay"))
-            .args(["play", source.to_str().unwrap(), "--speed", "0"])
+            // The test's own subscriber, no loop: --wait-for-loop 0.
+            .args([
+                "play",
+                source.to_str().unwrap(),
+                "--speed",
+                "0",
+                "--wait-for-loop",
+                "0",
+            ])
             .args(extra)
             .env("ONAV_IOX_PREFIX", prefix.as_str())
             .stdout(Output::keep()),

@@ -10,7 +10,16 @@
 //! port = 51001
 //! [sim]                       # onav-sim live: present = started (the virtual lab)
 //! scenario = "scenarios/head-on.toml"
+//! [replay]                    # onav-replay play: present = a logged trial is the source,
+//! file = "trials/t.mcap"      #   started in place of ingest and the sim (keys: onav_replay::play)
 //! ```
+//!
+//! With a `[replay]` table the stack replays: `onav-replay play` is started as the mocap source
+//! and `[ingest]` and `[sim]` are not started (so a lab config plus a `[replay]` table feeds a
+//! logged trial through the lab's loop and logger). The table is handed to replay as its own
+//! file and judged by replay's own parser. A `[drive]` that is enabled is refused with it: a
+//! replayed trial must never drive a robot. When replay reaches the end of its file (without
+//! `loop`) the trial is over and the stack stops in order.
 //!
 //! Each process table is written to its own file in the run folder and handed to the process with
 //! `--config`; values of the keys that name files (`scenario`, `file`, `out`) are made absolute against the
@@ -68,15 +77,19 @@ pub struct StackConfig {
     pub sim: Option<toml::Table>,
     /// The `[drive]` table, if a robot drive is to run and `enabled = true`.
     pub drive: Option<toml::Table>,
+    /// The `[replay]` table, if a logged trial is the mocap source (then ingest and the sim
+    /// are not started).
+    pub replay: Option<toml::Table>,
 }
 
-const KNOWN: [&str; 7] = [
+const KNOWN: [&str; 8] = [
     "name",
     "logger",
     "loop",
     "ingest",
     "sim",
     "drive",
+    "replay",
     "description",
 ];
 
@@ -114,7 +127,7 @@ impl StackConfig {
             if !KNOWN.contains(&key.as_str()) {
                 return Err(field(
                     key,
-                    "unknown key (known: name, logger, loop, ingest, sim, drive)",
+                    "unknown key (known: name, logger, loop, ingest, sim, drive, replay)",
                 ));
             }
         }
@@ -153,10 +166,17 @@ impl StackConfig {
             take("drive")?.filter(|t| matches!(t.get("enabled"), Some(toml::Value::Boolean(true))));
         let ingest = take("ingest")?;
         let sim = take("sim")?;
-        if ingest.is_none() && sim.is_none() {
+        let replay = take("replay")?;
+        if ingest.is_none() && sim.is_none() && replay.is_none() {
             return Err(field(
                 "ingest",
-                "missing: a stack needs a mocap source ([ingest] or [sim])",
+                "missing: a stack needs a mocap source ([ingest], [sim] or [replay])",
+            ));
+        }
+        if replay.is_some() && drive.is_some() {
+            return Err(field(
+                "drive",
+                "a stack with [replay] must not drive a robot: set [drive] enabled = false",
             ));
         }
         Ok(StackConfig {
@@ -168,6 +188,7 @@ impl StackConfig {
             ingest,
             sim,
             drive,
+            replay,
         })
     }
 
@@ -217,5 +238,24 @@ mod tests {
             .expect("ok")
             .to_string();
         assert!(Path::new(&scenario).is_absolute(), "{scenario}");
+    }
+
+    #[test]
+    fn a_replay_table_is_a_source_and_never_drives() {
+        let p = Path::new("/tmp/x/stack.toml");
+        let ok = StackConfig::parse(p, "name = \"r\"\n[loop]\n[replay]\nfile = \"t.mcap\"\n")
+            .expect("a replay stack");
+        let file = ok.replay.expect("replay")["file"]
+            .as_str()
+            .expect("file")
+            .to_string();
+        assert!(Path::new(&file).is_absolute(), "{file}");
+        let err = StackConfig::parse(
+            p,
+            "name = \"r\"\n[loop]\n[replay]\nfile = \"t.mcap\"\n[drive]\nenabled = true\n",
+        )
+        .expect_err("refused")
+        .to_string();
+        assert!(err.contains("drive") && err.contains("replay"), "{err}");
     }
 }

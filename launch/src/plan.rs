@@ -2,16 +2,23 @@
 //! process tables the launcher writes for them into the run folder.
 //!
 //! Start order: the logger first (it records everything), the loop, the drive (so the robot
-//! hears the first commands), then the mocap sources (ingest, the sim). Stop order
-//! ([`STOP_ORDER`]): the loop first (it commands zero and publishes its Stop while the logger
-//! still records), the drive, the sources, the logger last.
+//! hears the first commands), then the mocap sources (ingest, the sim; or replay alone when the
+//! stack has a `[replay]` table). Stop order ([`STOP_ORDER`]): the loop first (it commands zero
+//! and publishes its Stop while the logger still records), the drive, the sources, the logger
+//! last.
 
 use std::path::{Path, PathBuf};
 
 use crate::config::StackConfig;
 
 /// The order processes are stopped in.
-pub const STOP_ORDER: [&str; 5] = ["loop", "drive", "sim", "ingest", "logger"];
+pub const STOP_ORDER: [&str; 6] = ["loop", "drive", "sim", "ingest", "replay", "logger"];
+
+/// Whether a process whose exit 0 ends the trial (the stack then stops in order): the loop,
+/// and replay, which exits at the end of its file.
+pub fn ends_trial(name: &str) -> bool {
+    matches!(name, "loop" | "replay")
+}
 
 /// One process of the stack.
 #[derive(Clone, Debug)]
@@ -93,6 +100,7 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> Result<Vec<ProcessSpe
         if let Some(scenario) = stack
             .sim
             .as_ref()
+            .filter(|_| stack.replay.is_none())
             .and_then(|t| t.get("scenario"))
             .and_then(|v| v.as_str())
         {
@@ -119,17 +127,24 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> Result<Vec<ProcessSpe
         args: loop_args,
         restartable: false,
     });
-    // The drive, ingest and the sim each get their table as a file of its own.
+    // The drive, ingest and the sim (or replay in their place) each get their table as a file
+    // of its own.
+    let replaying = stack.replay.is_some();
     let tables = [
         ("drive", &stack.drive, "onav-drive", false),
         ("ingest", &stack.ingest, "onav-ingest", true),
         ("sim", &stack.sim, "onav-sim", false),
+        ("replay", &stack.replay, "onav-replay", false),
     ];
     for (name, table, program, restartable) in tables {
         let Some(table) = table else { continue };
+        if replaying && matches!(name, "ingest" | "sim") {
+            continue;
+        }
         let cfg = path_text(&write_table(&options.run_dir, name, table)?);
         let args = match name {
             "sim" => vec!["live".into(), cfg],
+            "replay" => vec!["play".into(), "--config-table".into(), cfg],
             _ => vec!["--config".into(), cfg],
         };
         specs.push(ProcessSpec {
@@ -207,5 +222,34 @@ mod tests {
             specs[0].args.last().map(String::as_str),
             dir.path().join("logger.toml").to_str()
         );
+    }
+
+    #[test]
+    fn a_replay_table_starts_replay_in_place_of_ingest_and_the_sim() {
+        let dir = tempfile::tempdir().unwrap();
+        let stack = StackConfig::parse(
+            &dir.path().join("stack.toml"),
+            "name = \"t\"\n[logger]\n[loop]\nrate_hz = 100\n[ingest]\nport = 1\n\
+             [sim]\nscenario = \"s.toml\"\n[replay]\nfile = \"t.mcap\"\nspeed = 2.0\n",
+        )
+        .unwrap();
+        let options = PlanOptions {
+            run_dir: dir.path().to_path_buf(),
+            out: PathBuf::from("/trials"),
+            duration: None,
+            bin_dir: PathBuf::from("/bin-dir"),
+        };
+        let specs = plan(&stack, &options).unwrap();
+        let names: Vec<&str> = specs.iter().map(|s| s.name).collect();
+        assert_eq!(names, ["logger", "loop", "replay"]);
+        let replay = &specs[2];
+        assert_eq!(replay.program, Path::new("/bin-dir/onav-replay"));
+        assert_eq!(replay.args[..2], ["play", "--config-table"]);
+        assert!(!replay.restartable);
+        let table = std::fs::read_to_string(&replay.args[2]).unwrap();
+        assert!(table.contains("speed = 2.0"), "{table}");
+        assert!(!specs[0].args.contains(&"--scenario".to_string()));
+        assert!(names.iter().all(|n| STOP_ORDER.contains(n)));
+        assert!(ends_trial("replay") && ends_trial("loop") && !ends_trial("ingest"));
     }
 }

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::config::{ConfigError, StackConfig};
-use crate::plan::{plan, PlanError, PlanOptions, STOP_ORDER};
+use crate::plan::{ends_trial, plan, PlanError, PlanOptions, STOP_ORDER};
 use crate::supervise::{bin_dir, start, stop, Running};
 
 /// How often the supervisor looks whether a process exited.
@@ -82,6 +82,11 @@ pub enum Event<'a> {
     },
     /// The loop exited 0: the trial is over.
     TrialOver,
+    /// The mocap source (replay) reached the end of what it plays: the trial is over.
+    SourceEnded {
+        /// The process.
+        name: &'a str,
+    },
     /// A restartable process died and is started again.
     Restarting {
         /// The process.
@@ -128,6 +133,7 @@ impl fmt::Display for Event<'_> {
             Event::Trial { name, path } => write!(f, "trial {name:?} from {}", path.display()),
             Event::Ready { name, pid } => write!(f, "{name} ready (pid {pid})"),
             Event::TrialOver => write!(f, "the loop ended the trial"),
+            Event::SourceEnded { name } => write!(f, "{name} played its file to the end"),
             Event::Restarting { name, status } => {
                 write!(f, "{name} died ({status}): restarting it")
             }
@@ -305,6 +311,9 @@ fn supervise(
                 } else {
                     return Some(format!("the loop died: {status}"));
                 }
+            } else if status.success() && ends_trial(r.spec.name) {
+                report(Event::SourceEnded { name: r.spec.name });
+                trial_over = true;
             } else if r.spec.restartable {
                 report(Event::Restarting {
                     name: r.spec.name,
@@ -357,7 +366,7 @@ fn stop_in_order(running: &mut [Running], report: &mut impl FnMut(Event<'_>)) {
         }
     }
     for (name, code) in codes {
-        if code != Some(0) && name != "sim" && name != "ingest" {
+        if code != Some(0) && !matches!(name, "sim" | "ingest" | "replay") {
             report(Event::Exited { name, code });
         }
     }

@@ -11,15 +11,176 @@
 //! are the publisher's, and `receive_time_ns` is set to the publish moment (replay "received"
 //! it then), so the loop's hop and latency measures start at the replayed publish. How late
 //! each publish was against its deadline is kept in an HdrHistogram.
+//!
+//! Frames nobody uses are a mistake a user does not see: `onav-replay play` first waits, a
+//! bounded time, for a loop to be there ([`wait_for_loop`]: an `onav-loop` ticking under the
+//! same iceoryx2 prefix, seen by its `onav/control/timing`), and when none is, warns saying
+//! what to start and exits non-zero without playing.
+//!
+//! The `[replay]` table of a stack config ([`PlayTable`]) makes replay the stack's mocap source
+//! under the launcher (`onav run`, in place of ingest and the sim):
+//!
+//! | key | type | default | meaning |
+//! |---|---|---|---|
+//! | `file` | path | required | the trial (`.mcap`), ETH/UCY file (`.txt`) or scenario (`.toml`) to play; relative to the stack file |
+//! | `speed` | float | `1.0` | playback speed (0 = as fast as possible) |
+//! | `start` | float | `0.0` | skip the source's first seconds |
+//! | `duration` | float | none | play this many seconds |
+//! | `loop` | bool | `false` | start over at the end, until the stack stops |
+//! | `rate_hz` | float | `100` | frame rate for ETH/UCY files |
+//! | `wait_for_loop_s` | float | `5` | how long to wait for the loop before refusing to play (0 = do not wait) |
+//!
+//! ```
+//! use onav_replay::play::PlayTable;
+//! let table = PlayTable::from_toml_str("file = \"trials/t.mcap\"\nspeed = 2.0\nloop = true\n").unwrap();
+//! assert_eq!((table.options().speed, table.options().looped), (2.0, true));
+//! assert!(PlayTable::from_toml_str("file = \"t.mcap\"\nsped = 2.0\n").unwrap_err().to_string().contains("sped"));
+//! assert!(PlayTable::from_toml_str("file = \"t.mcap\"\nspeed = -1.0\n").unwrap_err().to_string().contains("speed"));
+//! ```
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use hdrhistogram::Histogram;
+use onav_bus::ipc::{Bus, BusError};
 use onav_bus::{monotonic_ns, MocapFrame};
 use onav_logger::Recovery;
 use onav_rt::sched::sleep_until_ns;
+use serde::Deserialize;
 
 use crate::source::FrameSource;
+
+/// How long `onav-replay play` waits for a loop by default, s.
+pub const DEFAULT_WAIT_FOR_LOOP_S: f64 = 5.0;
+
+/// The `[replay]` table of a stack config (see the module doc), validated.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlayTable {
+    /// The source to play.
+    pub file: PathBuf,
+    /// Playback speed (1 = recorded timing, 0 = as fast as possible).
+    #[serde(default = "default_speed")]
+    pub speed: f64,
+    /// Skip this much of the source's start, s.
+    #[serde(default)]
+    pub start: f64,
+    /// Play at most this long, s.
+    #[serde(default)]
+    pub duration: Option<f64>,
+    /// Start over at the end, until stopped.
+    #[serde(default, rename = "loop")]
+    pub looped: bool,
+    /// Frame rate for ETH/UCY files, Hz.
+    #[serde(default = "default_rate_hz")]
+    pub rate_hz: f64,
+    /// How long to wait for a loop before refusing to play, s (0: do not wait).
+    #[serde(default = "default_wait_for_loop_s")]
+    pub wait_for_loop_s: f64,
+}
+
+fn default_speed() -> f64 {
+    1.0
+}
+fn default_rate_hz() -> f64 {
+    100.0
+}
+fn default_wait_for_loop_s() -> f64 {
+    DEFAULT_WAIT_FOR_LOOP_S
+}
+
+/// A refused `[replay]` table.
+#[derive(Debug, thiserror::Error)]
+pub enum PlayTableError {
+    /// The file could not be read.
+    #[error("replay table {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not TOML of this shape (an unknown key, a wrong type), as the parser says it.
+    #[error("replay table: {0}")]
+    Parse(String),
+    /// `rate_hz` is not a positive rate.
+    #[error("replay table: rate_hz must be a positive rate, got {0}")]
+    Rate(f64),
+    /// `wait_for_loop_s` is negative or not a number of seconds.
+    #[error("replay table: wait_for_loop_s must be zero or positive seconds, got {0}")]
+    WaitForLoop(f64),
+}
+
+impl PlayTable {
+    /// Parses and validates the table's text (the `[replay]` table as its own file).
+    pub fn from_toml_str(text: &str) -> Result<PlayTable, PlayTableError> {
+        let table: PlayTable =
+            toml::from_str(text).map_err(|e| PlayTableError::Parse(e.to_string()))?;
+        table.validate()?;
+        Ok(table)
+    }
+
+    /// Reads, parses and validates a table file.
+    pub fn load(path: &Path) -> Result<PlayTable, PlayTableError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PlayTableError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        PlayTable::from_toml_str(&text)
+    }
+
+    /// Checks every value, naming the bad key.
+    pub fn validate(&self) -> Result<(), PlayTableError> {
+        self.options().validate().map_err(|e| {
+            // The table's keys are named without the command line's dashes.
+            PlayTableError::Parse(e.to_string().replace("--", ""))
+        })?;
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(PlayTableError::Rate(self.rate_hz));
+        }
+        self.wait_for_loop()?;
+        Ok(())
+    }
+
+    /// The play options the table gives.
+    pub fn options(&self) -> PlayOptions {
+        PlayOptions {
+            speed: self.speed,
+            start_s: self.start,
+            duration_s: self.duration,
+            looped: self.looped,
+        }
+    }
+
+    /// `wait_for_loop_s` as a duration.
+    pub fn wait_for_loop(&self) -> Result<Duration, PlayTableError> {
+        Duration::try_from_secs_f64(self.wait_for_loop_s)
+            .map_err(|_| PlayTableError::WaitForLoop(self.wait_for_loop_s))
+    }
+}
+
+/// Waits up to `timeout` for an `onav-loop` ticking on `bus` (a TickTiming published on
+/// `onav/control/timing` no earlier than a second before the wait began), or until `stop` is
+/// set; returns whether one was seen.
+pub fn wait_for_loop(bus: &Bus, timeout: Duration, stop: &AtomicBool) -> Result<bool, BusError> {
+    let mut timing = bus.timing_subscriber()?;
+    let started = monotonic_ns();
+    let recent = started.saturating_sub(1_000_000_000);
+    let end = started.saturating_add(u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX));
+    loop {
+        while let Some(t) = timing.try_recv()? {
+            if t.publish_ns >= recent {
+                return Ok(true);
+            }
+        }
+        let now = monotonic_ns();
+        if now >= end || stop.load(Ordering::Relaxed) {
+            return Ok(false);
+        }
+        timing.wait(Duration::from_nanos((end - now).min(50_000_000)))?;
+    }
+}
 
 /// How to play.
 #[derive(Clone, Copy, Debug, PartialEq)]

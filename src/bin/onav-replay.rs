@@ -1,6 +1,8 @@
 //! `onav-replay`: play, bench, resim and recover onav trial files (see the `onav_replay` docs).
 //!
-//! Exit codes: 0 success (resim: identical), 1 resim diverged, 2 an error (named on stderr).
+//! Exit codes: 0 success (resim: identical), 1 resim diverged, 2 an error (named on stderr),
+//! 3 `play` found no loop to play into (no `onav-loop` ticking under the prefix within
+//! `--wait-for-loop`; said on stderr, with what to start).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -15,7 +17,9 @@ use onav_bus::ipc::Bus;
 use onav_bus::monotonic_ns;
 use onav_logger::read::channel_counts;
 use onav_replay::bench::{run_bench, summary_table, write_outputs, BenchOptions};
-use onav_replay::play::{play, PlayOptions, Progress};
+use onav_replay::play::{
+    play, wait_for_loop, PlayOptions, PlayTable, Progress, DEFAULT_WAIT_FOR_LOOP_S,
+};
 use onav_replay::resim::{resim, Verdict};
 use onav_replay::source::{open_source, survey, SourceKind};
 use onav_rt::sched::{apply_rt_settings, sleep_until_ns, RtSettings};
@@ -34,10 +38,19 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Publish a trial's MocapFrames (or an ETH/UCY file's people, or a scenario's humans: those
-    /// frames carry humans only, no robot body) on onav/mocap/frames at their recorded timing.
+    /// frames carry humans only, no robot body) on onav/mocap/frames at their recorded timing,
+    /// once a loop is there to use them (exit 3 when none comes within --wait-for-loop).
     Play {
-        /// TRIAL.mcap, PEOPLE.txt (ETH/UCY) or SCENARIO.toml.
-        source: PathBuf,
+        /// TRIAL.mcap, PEOPLE.txt (ETH/UCY) or SCENARIO.toml (or --config-table).
+        #[arg(required_unless_present = "config_table")]
+        source: Option<PathBuf>,
+        /// A stack config's [replay] table as its own file (file, speed, start, duration,
+        /// loop, rate_hz, wait_for_loop_s; see onav_replay::play): what `onav run` starts.
+        #[arg(
+            long,
+            conflicts_with_all = ["source", "speed", "start", "duration", "looped", "rate_hz", "wait_for_loop"]
+        )]
+        config_table: Option<PathBuf>,
         /// Playback speed (0 = as fast as possible).
         #[arg(long, default_value_t = 1.0)]
         speed: f64,
@@ -57,6 +70,10 @@ enum Cmd {
         /// connect first (iceoryx2 0.10 can lose what a new publisher sends before that).
         #[arg(long, default_value_t = 0.2)]
         lead_in: f64,
+        /// Seconds to wait for an onav-loop ticking under the prefix before playing; none:
+        /// a warning and exit 3. 0 plays without waiting (into a logger or Foxglove alone).
+        #[arg(long, default_value_t = DEFAULT_WAIT_FOR_LOOP_S)]
+        wait_for_loop: f64,
     },
     /// Benchmark the loop's timing on a trial against the bare timer and cyclictest.
     Bench {
@@ -160,20 +177,38 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Cmd::Play {
             source,
+            config_table,
             speed,
             start,
             duration,
             looped,
             rate_hz,
             lead_in,
+            wait_for_loop: wait_s,
         } => {
-            let kind = SourceKind::of(&source)?;
-            let options = PlayOptions {
-                speed,
-                start_s: start,
-                duration_s: duration,
-                looped,
+            let (source, options, rate_hz, wait) = match config_table {
+                Some(path) => {
+                    let table = PlayTable::load(&path)?;
+                    let wait = table.wait_for_loop()?;
+                    (table.file.clone(), table.options(), table.rate_hz, wait)
+                }
+                None => {
+                    let options = PlayOptions {
+                        speed,
+                        start_s: start,
+                        duration_s: duration,
+                        looped,
+                    };
+                    let Ok(wait) = std::time::Duration::try_from_secs_f64(wait_s) else {
+                        anyhow::bail!(
+                            "--wait-for-loop must be zero or positive seconds, got {wait_s}"
+                        );
+                    };
+                    // clap requires the source without --config-table.
+                    (source.unwrap_or_default(), options, rate_hz, wait)
+                }
             };
+            let kind = SourceKind::of(&source)?;
             options.validate()?;
             let (frames, _) = survey(&source, rate_hz)?;
             let stop = stop_flag()?;
@@ -190,9 +225,24 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             // Timer slack 1 ns (the default 50 us would be the player's own lateness).
             let _ = apply_rt_settings(&RtSettings::default());
-            println!("READY");
             if !(lead_in.is_finite() && lead_in >= 0.0) {
                 anyhow::bail!("--lead-in must be zero or positive seconds, got {lead_in}");
+            }
+            println!("READY");
+            if !wait.is_zero() && !wait_for_loop(&bus, wait, &stop)? {
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(ExitCode::SUCCESS);
+                }
+                eprintln!(
+                    "onav-replay: warning: no onav-loop is ticking under iceoryx2 prefix {:?} \
+                     (nothing on onav/control/timing within {:.1} s): the frames would go to \
+                     no loop. Start one first (`onav-loop --config LOOP.toml` with the same \
+                     ONAV_IOX_PREFIX, or `onav run STACK.toml` with a [replay] table), or pass \
+                     --wait-for-loop 0 to play without one.",
+                    bus.prefix(),
+                    wait.as_secs_f64()
+                );
+                return Ok(ExitCode::from(3));
             }
             sleep_until_ns(monotonic_ns() + (lead_in * 1e9) as u64);
             let progress = bar(frames, "frames");
