@@ -3,7 +3,8 @@
 //! run as the `onav-ingest` process's body ([`run`]); or, with `source_kind = "vrpn"`, a VRPN
 //! tracker client (the protocol Vicon Tracker and OptiTrack Motive serve on TCP 3883, whose
 //! wire format is `onav_wire::vrpn` and protocol state `onav_wire::vrpn_client`) whose reports
-//! become the same frames ([`vrpn_client`]: the TCP loop).
+//! become the same frames ([`vrpn_client`]: the TCP loop). A source that says nothing (no datagram,
+//! no report, a configured body never seen) is reported by both loops ([`silence`]).
 //!
 //! ```
 //! use onav_ingest::{assemble::{Handled, Ingest}, config::IngestConfig};
