@@ -96,16 +96,13 @@ fn ingest_publishes_vicon_datagrams_as_frames_and_drops_the_bad_ones() {
     assert!(!h.is_tracked());
 
     // A malformed burst, a repeat and a reorder: none may become a frame.
-    let good = datagram(102, &[jackal, human]);
-    let mut nan = good.clone();
-    nan[5 + 3 + 24..5 + 3 + 24 + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+    let good = datagram(103, &[jackal, human]);
     let mut lying = datagram(102, &[jackal]);
     lying[4] = 3;
     let mut bad_size = good.clone();
     bad_size[6] = 71;
     let burst: Vec<Vec<u8>> = vec![
         good[..100].to_vec(),       // truncated mid-object
-        nan,                        // NaN trans_x
         lying,                      // claims 3 items, carries 1 (then padding)
         bad_size,                   // data_size 71
         vec![0u8; 3],               // shorter than the header
@@ -124,11 +121,23 @@ fn ingest_publishes_vicon_datagrams_as_frames_and_drops_the_bad_ones() {
     } else {
         eprintln!("cannot bind 127.0.0.2: source filtering not exercised over UDP");
     }
-    // The next frame is the good 102, so nothing before it was published.
-    send(&good);
+    // A NaN in the jackal's trans_x spoils the jackal only: frame 102 is the next frame (so
+    // nothing before it was published), the jackal flagged not tracked at its last pose, the
+    // human tracked.
+    let mut nan = datagram(102, &[jackal, human]);
+    nan[5 + 3 + 24..5 + 3 + 24 + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+    send(&nan);
     let f = next_frame(&mut sub);
     assert_eq!(f.frame_number, 102);
     assert_eq!(f.seq, first_seq + 2);
+    let (robot, h) = (f.bodies()[0], f.bodies()[1]);
+    assert_eq!((robot.name(), robot.flags), ("jackal", 0));
+    assert!(robot.pos.iter().all(|v| v.is_finite()));
+    assert!(h.is_tracked());
+    send(&good);
+    let f = next_frame(&mut sub);
+    assert_eq!(f.frame_number, 103);
+    assert_eq!(f.seq, first_seq + 3);
     assert!(f.bodies().iter().all(Body::is_tracked));
     // Across a gap.
     send(&datagram(110, &[jackal, human]));
@@ -137,12 +146,14 @@ fn ingest_publishes_vicon_datagrams_as_frames_and_drops_the_bad_ones() {
 
     let (code, stats) = ingest.stop(libc::SIGTERM);
     assert_eq!(code, 0, "exit code; stats {stats}");
-    assert_eq!(field(&stats, "frames_published").unwrap(), 4, "{stats}");
-    assert_eq!(field(&stats, "malformed").unwrap(), 6, "{stats}");
+    assert_eq!(field(&stats, "frames_published").unwrap(), 5, "{stats}");
+    assert_eq!(field(&stats, "malformed").unwrap(), 5, "{stats}");
+    assert_eq!(field(&stats, "bad_poses[jackal]").unwrap(), 1, "{stats}");
+    assert_eq!(field(&stats, "bad_poses[human1]").unwrap(), 0, "{stats}");
     assert_eq!(field(&stats, "repeated").unwrap(), 1, "{stats}");
     assert_eq!(field(&stats, "reordered").unwrap(), 1, "{stats}");
     assert_eq!(field(&stats, "gaps").unwrap(), 1, "{stats}");
-    assert_eq!(field(&stats, "missed_frames").unwrap(), 7, "{stats}");
+    assert_eq!(field(&stats, "missed_frames").unwrap(), 6, "{stats}");
     let rejected = u64::from(stranger.is_some());
     assert_eq!(
         field(&stats, "rejected_source").unwrap(),
