@@ -199,9 +199,12 @@ pub fn human_geometry(robot: &RobotPose, human: &Human) -> HumanGeometry {
     }
 }
 
-/// A candidate: kappa > 0 (approaching), chi <= range, bearing inside (-fov_half, fov_half).
+/// A candidate: kappa > 0 (approaching), chi <= range, bearing inside (-fov_half, fov_half) (any
+/// bearing when fov_half is pi: no field of view).
 pub fn is_candidate(g: &HumanGeometry, params: &NavParams) -> bool {
-    g.kappa > 0.0 && g.chi <= params.range_m && g.bearing.abs() < params.fov_half
+    g.kappa > 0.0
+        && g.chi <= params.range_m
+        && (params.fov_half >= PI || g.bearing.abs() < params.fov_half)
 }
 
 /// The focal human: the candidate minimising chi / kappa (the first on ties), and how many candidates there were.
@@ -217,6 +220,7 @@ pub fn select_focal(
 ) -> (Option<(Human, HumanGeometry)>, u32) {
     let (r_sin, r_cos) = libm::sincos(robot.theta);
     let cos_fov = libm::cos(params.fov_half);
+    let any_bearing = params.fov_half >= PI;
     let range_sq = params.range_m * params.range_m;
     let mut best: Option<(usize, f64)> = None;
     let mut candidates = 0u32;
@@ -232,7 +236,7 @@ pub fn select_focal(
             continue;
         }
         let ahead = -(r_cos * l.x + r_sin * l.y); // chi * cos(bearing)
-        if ahead <= chi_sq.sqrt() * cos_fov {
+        if !any_bearing && ahead <= chi_sq.sqrt() * cos_fov {
             continue;
         }
         candidates += 1;
@@ -363,7 +367,25 @@ pub fn step(state: &LawState, obs: &Observation<'_>, params: &NavParams, dt: f64
     let (focal, candidates) = select_focal(&obs.robot, obs.humans, params);
 
     let (z, u, report_focal) = match focal {
-        None => (0.0, 0.0, None),
+        None if params.reset_without_focal => (0.0, 0.0, None),
+        None => {
+            let (z, u) = match params.attention {
+                Attention::Hill { u_lo, .. } => {
+                    let [z] = rk4([state.z], dt, |[z]| [opinion_rate(z, u_lo, 0.0, params)]);
+                    (z, u_lo)
+                }
+                Attention::FirstOrder { tau_u, .. } => {
+                    let [z, u] = rk4([state.z, state.u], dt, |[z, u]| {
+                        [
+                            opinion_rate(z, u, 0.0, params),
+                            attention_rate(u, 0.0, tau_u),
+                        ]
+                    });
+                    (z, u)
+                }
+            };
+            (z, u, None)
+        }
         Some((human, g)) => {
             let z_h = proxy_opinion(g.eta_h, params.eta_max);
             let (z, u) = match params.attention {
@@ -484,7 +506,7 @@ mod tests {
     #[test]
     fn focal_is_the_candidate_with_least_chi_over_kappa() {
         let robot = robot_at(0.0, 0.0, FRAC_PI_2);
-        let params = NavParams::deadlock();
+        let params = NavParams::two_human(); // +-60 degrees, 20 m
         let humans = [
             human(1, 0.0, 8.0, -FRAC_PI_2), // ahead, approaching: chi/kappa = 8
             human(2, 0.5, 4.0, -FRAC_PI_2 + 1.2), // nearer but oblique: kappa small
@@ -504,7 +526,7 @@ mod tests {
 
     #[test]
     fn no_candidate_resets_opinion_and_attention_and_goes_to_goal() {
-        let params = NavParams::deadlock();
+        let params = NavParams::two_human();
         let robot = robot_at(0.0, 0.0, 0.0);
         let state = LawState {
             z: 2.0,
@@ -521,6 +543,43 @@ mod tests {
         assert_eq!(out.nav.focal_id, NO_FOCAL);
         assert!((out.nav.phi - FRAC_PI_2).abs() < 1e-12);
         assert!(out.command.omega > 0.0);
+    }
+
+    #[test]
+    fn without_the_reset_opinion_and_attention_decay_with_no_human() {
+        let params = NavParams::deadlock();
+        assert!(!params.reset_without_focal);
+        let robot = robot_at(0.0, 0.0, 0.0);
+        let state = LawState {
+            z: 2.0,
+            u: 30.0,
+            ..LawState::new(robot.position)
+        };
+        let obs = Observation {
+            robot,
+            goal: Vector2::new(0.0, 5.0),
+            humans: &[],
+        };
+        let out = step(&state, &obs, &params, 0.01);
+        assert_eq!(out.nav.focal_id, NO_FOCAL);
+        // tau_u du/dt = -u with tau_u = 1: u decays by exp(-0.01).
+        assert!((out.state.u - 30.0 * libm::exp(-0.01)).abs() < 1e-9);
+        // dz/dt = -d z + u tanh(alpha z) > 0 here (u alpha > d): the opinion holds its side.
+        assert!(out.state.z > 2.0);
+    }
+
+    #[test]
+    fn no_field_of_view_sees_a_human_beside_the_robot() {
+        // A human abreast of the robot (bearing 90 degrees), still approaching.
+        let robot = robot_at(0.0, 0.0, FRAC_PI_2);
+        let humans = [human(1, -1.0, 0.5, -0.3)];
+        let (focal, _) = select_focal(&robot, &humans, &NavParams::deadlock());
+        assert!(focal.is_some(), "deadlock preset: no field of view");
+        let g = human_geometry(&robot, &humans[0]);
+        assert!(is_candidate(&g, &NavParams::deadlock()));
+        let (focal, _) = select_focal(&robot, &humans, &NavParams::two_human());
+        assert!(focal.is_none(), "two-human preset: +-60 degrees");
+        assert!(!is_candidate(&g, &NavParams::two_human()));
     }
 
     #[test]
@@ -610,6 +669,9 @@ mod tests {
     fn first_order_drive_is_clipped() {
         assert_eq!(first_order_drive(1.0, 11.0, 11.0, 10.0), 1.0);
         assert_eq!(first_order_drive(1.0, 0.0, 11.0, 10.0), libm::exp(10.0));
+        // The deadlock preset's guard never binds: exp(kappa R) at chi = 0.
+        let e_max = crate::params::E_MAX_NONE;
+        assert_eq!(first_order_drive(1.0, 0.0, 11.0, e_max), libm::exp(11.0));
     }
 
     #[test]

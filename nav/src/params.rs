@@ -15,10 +15,17 @@
 //! | `attention` | `"first-order"` or `"hill"` | first-order | hill |
 //! | `tau_u` | attention time constant (first order), s | 1 | |
 //! | `r` | critical distance R_r, m | 11 | 7 |
-//! | `e_max` | clip of the exponent of exp(kappa (R - chi)) (first order) | 10 | |
+//! | `e_max` | clip of the exponent of exp(kappa (R - chi)) (first order; a guard: 700 never binds for R < 700) | 700 | |
 //! | `u_lo`, `u_hi`, `n` | Hill floor, ceiling, exponent | | 0, 1.5, 7 |
-//! | `range_m` | detection range | 20 | 20 |
-//! | `fov_deg` | half field of view, degrees | 60 | 60 |
+//!
+//! Each preset holds what its section of the paper states and nothing more: the field of view
+//! (+-60 degrees), the 20 m range and the reset of z and u with no focal human are stated for the
+//! two-human experiment only (section IV-A), so the `deadlock` preset (section IV-B) has none of
+//! them. `eta_max_deg` and `e_max` are numeric guards the paper does not have (the first never binds
+//! before the focal human is within 10 degrees of abreast, the second never for R = 11).
+//! | `range_m` | detection range, m (`inf`: none) | inf | 20 |
+//! | `fov_deg` | half field of view, degrees (180: the whole circle) | 180 | 60 |
+//! | `reset_without_focal` | with no focal human, z = u = 0 (else they evolve with no human: no cue, no attention drive) | false | true |
 //! | `eta_max_deg` | clamp of abs(eta_h) inside tan | 80 | 80 |
 //! | `goal_radius_m` | arrival radius | 0.2 | 0.2 |
 //! | `goal_line_half_width_m` | half width of the goal line (see [`crate::law`]) | 1.0 | 1.0 |
@@ -95,10 +102,15 @@ pub struct NavParams {
     pub speed: f64,
     /// Attention form and its parameters.
     pub attention: Attention,
-    /// Detection range, m.
+    /// Detection range, m (infinite: no range; `null` in JSON).
+    #[serde(with = "unbounded")]
     pub range_m: f64,
-    /// Half field of view, rad: candidates have a bearing in (-fov_half, fov_half).
+    /// Half field of view, rad: candidates have a bearing in (-fov_half, fov_half); pi: the whole
+    /// circle.
     pub fov_half: f64,
+    /// With no focal human, reset z = u = 0 (the two-human experiment); otherwise they evolve
+    /// with no human: no proxy opinion, no attention drive (first order: g = 0; Hill: u = u_lo).
+    pub reset_without_focal: bool,
     /// Clamp of abs(eta_h) inside tan(eta_h), rad, in (0, pi/2).
     pub eta_max: f64,
     /// Arrival radius around the goal, m.
@@ -109,12 +121,33 @@ pub struct NavParams {
     pub limits: PlatformLimits,
 }
 
+/// The `e_max` that clips nothing the paper's attention can reach (exp(700) is still finite).
+pub const E_MAX_NONE: f64 = 700.0;
+
+/// `range_m` in JSON: a number, or `null` for no range (JSON has no infinity).
+mod unbounded {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
+}
+
 /// The names of the paper's parameter sets.
 pub const PRESETS: [&str; 2] = ["deadlock", "two-human"];
 
 impl NavParams {
     /// The deadlock-breaking experiment (paper section IV-B): d = 0.5, alpha = 0.1, gamma = 3, tau_u = k = 1,
-    /// first-order attention with R = 11, V_r = 0.7, b = 0, beta = pi/4.
+    /// first-order attention with R = 11, V_r = 0.7, b = 0, beta = pi/4. The section states no field of
+    /// view, no range and no reset without a focal human, so the preset has none.
     pub fn deadlock() -> NavParams {
         NavParams {
             d: 0.5,
@@ -127,14 +160,18 @@ impl NavParams {
             attention: Attention::FirstOrder {
                 tau_u: 1.0,
                 r: 11.0,
-                e_max: 10.0,
+                e_max: E_MAX_NONE,
             },
+            range_m: f64::INFINITY,
+            fov_half: core::f64::consts::PI,
+            reset_without_focal: false,
             ..NavParams::common()
         }
     }
 
     /// The two-human runs (paper section IV-A): d = alpha = 0.1, gamma = 4, k = 1.5, beta = pi/4, Hill attention
-    /// with u_lo = 0, u_hi = 1.5 (2.5 in the last trial), R = n = 7, V_r = 0.75.
+    /// with u_lo = 0, u_hi = 1.5 (2.5 in the last trial), R = n = 7, V_r = 0.75; humans within 20 m and
+    /// (-pi/3, pi/3) of the heading; z = u = 0 with none.
     pub fn two_human() -> NavParams {
         NavParams {
             d: 0.1,
@@ -150,6 +187,9 @@ impl NavParams {
                 r: 7.0,
                 n: 7.0,
             },
+            range_m: 20.0,
+            fov_half: core::f64::consts::FRAC_PI_3,
+            reset_without_focal: true,
             ..NavParams::common()
         }
     }
@@ -169,8 +209,9 @@ impl NavParams {
                 r: 0.0,
                 n: 0.0,
             },
-            range_m: 20.0,
-            fov_half: core::f64::consts::FRAC_PI_3,
+            range_m: f64::INFINITY,
+            fov_half: core::f64::consts::PI,
+            reset_without_focal: false,
             eta_max: 80f64.to_radians(),
             goal_radius_m: 0.2,
             goal_line_half_width_m: 1.0,
@@ -225,7 +266,12 @@ impl NavParams {
                 )?;
             }
         }
-        positive("range_m", self.range_m)?;
+        within(
+            "range_m",
+            self.range_m,
+            self.range_m > 0.0,
+            "> 0 (inf: no range)",
+        )?;
         within(
             "fov_deg",
             self.fov_half.to_degrees(),
@@ -338,6 +384,7 @@ pub struct NavConfig {
     pub n: Option<f64>,
     pub range_m: Option<f64>,
     pub fov_deg: Option<f64>,
+    pub reset_without_focal: Option<bool>,
     pub eta_max_deg: Option<f64>,
     pub goal_radius_m: Option<f64>,
     pub goal_line_half_width_m: Option<f64>,
@@ -366,6 +413,9 @@ impl NavConfig {
         }
         set(&mut p.speed, self.speed);
         set(&mut p.range_m, self.range_m);
+        if let Some(r) = self.reset_without_focal {
+            p.reset_without_focal = r;
+        }
         if let Some(f) = self.fov_deg {
             p.fov_half = f.to_radians();
         }
@@ -403,7 +453,7 @@ impl NavConfig {
             (AttentionKind::FirstOrder, _) => Attention::FirstOrder {
                 tau_u: 1.0,
                 r: current_r,
-                e_max: 10.0,
+                e_max: E_MAX_NONE,
             },
         };
         match &mut p.attention {
@@ -463,11 +513,40 @@ mod tests {
             (0.5, 0.1, 3.0, 1.0, 0.7)
         );
         assert!((p.critical_attention() - 5.0).abs() < 1e-12);
+        // The deadlock section states no field of view, range or reset.
+        assert_eq!(p.fov_half, core::f64::consts::PI);
+        assert_eq!(p.range_m, f64::INFINITY);
+        assert!(!p.reset_without_focal);
         let p = NavParams::two_human();
         assert_eq!(
             (p.d, p.alpha, p.gamma, p.k, p.speed),
             (0.1, 0.1, 4.0, 1.5, 0.75)
         );
+        assert_eq!(
+            p.attention,
+            Attention::Hill {
+                u_lo: 0.0,
+                u_hi: 1.5,
+                r: 7.0,
+                n: 7.0
+            }
+        );
+        assert!((p.fov_half.to_degrees() - 60.0).abs() < 1e-12);
+        assert_eq!(p.range_m, 20.0);
+        assert!(p.reset_without_focal);
+    }
+
+    #[test]
+    fn the_presets_fields_can_be_set_both_ways() {
+        let p = nav("fov_deg = 60
+range_m = 20
+reset_without_focal = true")
+        .expect("ok");
+        assert!((p.fov_half.to_degrees() - 60.0).abs() < 1e-12);
+        assert!(p.reset_without_focal);
+        let p = nav("preset = \"two-human\"\nfov_deg = 180\nrange_m = inf").expect("ok");
+        assert_eq!(p.range_m, f64::INFINITY);
+        assert_eq!(p.fov_half, core::f64::consts::PI);
     }
 
     #[test]
