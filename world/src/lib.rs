@@ -1,5 +1,6 @@
 //! The virtual lab's world, with no process around it: scenario files ([`scenario`]), human
-//! movers, scripted and recorded ETH/UCY people ([`movers`]), the Jackal unicycle ([`jackal`]),
+//! movers, scripted and recorded ETH/UCY people ([`movers`]) and people who react to the robot
+//! and each other ([`reactive`], with ORCA in [`orca`]), the Jackal unicycle ([`jackal`]),
 //! the true state of the lab and the virtual Vicon that films it ([`vicon::World`],
 //! [`vicon::VirtualVicon`]), and trial metrics ([`metrics`]). The lockstep sim, the live lab
 //! process and replay's scenario source all build on it.
@@ -17,5 +18,7 @@
 pub mod jackal;
 pub mod metrics;
 pub mod movers;
+pub mod orca;
+pub mod reactive;
 pub mod scenario;
 pub mod vicon;

@@ -2,16 +2,19 @@
 //! heading at any time t.
 //!
 //! Scripted: straight from start to goal at a constant speed, then standing at the goal. Bearing left or right
-//! keeps the start and shifts the goal sideways by the offset relative to the human's own direction of travel:
-//! "left" is the human's own left (a human walking towards -y bears left towards +x, the robot's right when they
-//! face each other). A pause stands still for a while on the way. The heading is the direction of travel.
+//! is what a participant told "bear to the left" does: from the first step (or after an onset) the human walks
+//! a fixed angle off the course to its own left or right until a lane cap sideways, then parallel to the
+//! course until level with the goal. "Left" is the human's own left (a human walking towards -y bears left
+//! towards +x, the robot's right when they face each other). A pause stands still for a while on the way. The
+//! heading is the direction of travel. Humans that react to the robot are in [`crate::reactive`].
 //!
 //! Recorded: the ETH/UCY text format, one observation a line, `frame ped_id x y` (metres), 25 frames/s, frames
 //! stepping by 10 (2.5 Hz). A person is present only between their first and last annotation; positions in
 //! between are interpolated linearly, and the heading is the direction of motion of the current segment (kept
 //! from the previous segment while the person stands still).
 
-use crate::scenario::{Behaviour, HumanConfig};
+use crate::reactive::ReactiveHuman;
+use crate::scenario::{Behaviour, HumanConfig, DEFAULT_BEAR_DEG};
 use nalgebra::Vector2;
 use std::path::{Path, PathBuf};
 
@@ -32,30 +35,27 @@ pub struct MoverState {
     pub present: bool,
 }
 
-/// The goal of a human bearing to its own left (`sign = 1`) or right (`sign = -1`): shifted sideways by
-/// `offset_m` relative to the direction from `start` to `goal`.
-pub fn bear_goal(
-    start: Vector2<f64>,
-    goal: Vector2<f64>,
-    offset_m: f64,
-    sign: f64,
-) -> Vector2<f64> {
-    let course = goal - start;
-    let len = course.norm();
-    if len <= 0.0 {
-        return goal;
-    }
-    // The left of a direction (cx, cy) is (-cy, cx).
-    let left = Vector2::new(-course.y, course.x) / len;
-    goal + left * (offset_m * sign)
+/// How a prompted human bears off its course: from `after_s` of walking, `angle` off the course to
+/// its own left (`sign` = 1) or right (`sign` = -1), until `lane_m` sideways, then parallel to the course.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bear {
+    /// +1: the human's own left; -1: its right.
+    pub sign: f64,
+    /// The angle off the course, rad, in (0, pi/2).
+    pub angle: f64,
+    /// The lane cap: the most sideways drift from the course, m.
+    pub lane_m: f64,
+    /// Walking time before the bearing starts, s.
+    pub after_s: f64,
 }
 
-/// A scripted human walking straight to its (possibly shifted) goal at a constant speed.
+/// A scripted human: from `start` along the course to `goal` at a constant speed, bearing off it
+/// as [`Bear`] says if it bears, then standing where it is level with the goal.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ScriptedHuman {
     /// Start position.
     pub start: Vector2<f64>,
-    /// The goal it walks to (after any bearing shift).
+    /// The end of its course (a bearing human stops level with it, in its lane).
     pub goal: Vector2<f64>,
     /// Walking speed, m/s.
     pub speed: f64,
@@ -63,6 +63,8 @@ pub struct ScriptedHuman {
     pub depart_s: f64,
     /// A pause on the way: (from, length), s.
     pub pause: Option<(f64, f64)>,
+    /// How it bears off the course (None: straight).
+    pub bear: Option<Bear>,
     heading: f64,
 }
 
@@ -81,20 +83,28 @@ impl ScriptedHuman {
             speed,
             depart_s: 0.0,
             pause: None,
+            bear: None,
             heading,
         }
     }
 
-    /// The walker a `[[human]]` table describes.
+    /// The walker a `[[human]]` table describes (a scripted behaviour; a reactive one walks its
+    /// course straight here).
     pub fn from_config(cfg: &HumanConfig) -> ScriptedHuman {
         let start = Vector2::new(cfg.start[0], cfg.start[1]);
         let goal = Vector2::new(cfg.goal[0], cfg.goal[1]);
-        let goal = match cfg.behaviour {
-            Behaviour::BearLeft => bear_goal(start, goal, cfg.offset_m, 1.0),
-            Behaviour::BearRight => bear_goal(start, goal, cfg.offset_m, -1.0),
-            Behaviour::Straight | Behaviour::Pause => goal,
-        };
         let mut human = ScriptedHuman::new(start, goal, cfg.speed);
+        let sign = match cfg.behaviour {
+            Behaviour::BearLeft => Some(1.0),
+            Behaviour::BearRight => Some(-1.0),
+            _ => None,
+        };
+        human.bear = sign.map(|sign| Bear {
+            sign,
+            angle: cfg.bear_deg.unwrap_or(DEFAULT_BEAR_DEG).to_radians(),
+            lane_m: cfg.offset_m,
+            after_s: cfg.bear_after_s.unwrap_or(0.0),
+        });
         human.depart_s = cfg.start_s;
         if let (Behaviour::Pause, Some(at), Some(len)) =
             (cfg.behaviour, cfg.pause_at_s, cfg.pause_s)
@@ -116,18 +126,74 @@ impl ScriptedHuman {
         w
     }
 
+    /// Where the walk ends: level with the goal, in the lane a bearing human reached.
+    pub fn end(&self) -> Vector2<f64> {
+        self.at(f64::INFINITY).position
+    }
+
     /// Position and heading at time t.
     pub fn at(&self, t: f64) -> MoverState {
         let d = self.goal - self.start;
         let len = d.norm();
-        let walked = self.speed * self.walking_time(t);
-        let position = if len <= 0.0 || walked >= len {
-            self.goal
+        let walked = if t.is_finite() {
+            self.speed * self.walking_time(t)
         } else {
-            self.start + d * (walked / len)
+            f64::INFINITY
         };
+        if len <= 0.0 {
+            return MoverState {
+                position: self.goal,
+                heading: self.heading,
+                present: true,
+            };
+        }
+        let course = d / len;
+        let left = Vector2::new(-course.y, course.x);
+        // Straight along the course before the bearing (or for good).
+        let straight = MoverState {
+            position: self.start + course * walked.min(len),
+            heading: self.heading,
+            present: true,
+        };
+        let Some(bear) = self.bear else {
+            return straight;
+        };
+        let onset = self.speed * bear.after_s;
+        if walked <= onset || onset >= len {
+            return straight;
+        }
+        // Bearing: `angle` off the course until the lane cap (or level with the goal).
+        let (sin_a, cos_a) = libm::sincos(bear.angle);
+        let to_cap = if sin_a > 0.0 {
+            bear.lane_m / sin_a
+        } else {
+            f64::INFINITY
+        };
+        let to_goal = (len - onset) / cos_a;
+        let bear_len = to_cap.min(to_goal);
+        let s = walked - onset;
+        let bear_dir = course * cos_a + left * (bear.sign * sin_a);
+        let bear_heading = libm::atan2(bear_dir.y, bear_dir.x);
+        let at_onset = self.start + course * onset;
+        if s <= bear_len {
+            return MoverState {
+                position: at_onset + bear_dir * s,
+                heading: bear_heading,
+                present: true,
+            };
+        }
+        let capped = at_onset + bear_dir * bear_len;
+        if to_goal <= to_cap {
+            return MoverState {
+                position: capped,
+                heading: bear_heading,
+                present: true,
+            };
+        }
+        // In the lane, parallel to the course, until level with the goal.
+        let along_left = len - onset - bear_len * cos_a;
         MoverState {
-            position,
+            position: capped + course * (s - bear_len).min(along_left),
             heading: self.heading,
             present: true,
         }
@@ -350,14 +416,21 @@ pub enum Mover {
     Scripted(ScriptedHuman),
     /// A recorded person.
     Recorded(Track),
+    /// A human that reacts to the robot and the others (stepped by the world).
+    Reactive(ReactiveHuman),
 }
 
 impl Mover {
-    /// Position and heading at time t.
+    /// Position and heading at time t (a reactive human: moving on from its last step).
     pub fn at(&self, t: f64) -> MoverState {
         match self {
             Mover::Scripted(h) => h.at(t),
             Mover::Recorded(track) => track.at(t),
+            Mover::Reactive(h) => MoverState {
+                position: h.position_at(t),
+                heading: h.heading,
+                present: true,
+            },
         }
     }
 }
@@ -371,15 +444,46 @@ mod tests {
         Vector2::new(x, y)
     }
 
+    fn bearing(sign: f64, deg: f64, lane_m: f64, after_s: f64) -> ScriptedHuman {
+        let mut h = ScriptedHuman::new(v(0.0, 6.1), v(0.0, -1.0), 1.0);
+        h.bear = Some(Bear {
+            sign,
+            angle: deg.to_radians(),
+            lane_m,
+            after_s,
+        });
+        h
+    }
+
     #[test]
-    fn a_human_walking_down_bears_left_towards_plus_x() {
-        let start = v(0.0, 6.1);
-        let goal = v(0.0, -1.0);
-        assert!((bear_goal(start, goal, 1.0, 1.0) - v(1.0, -1.0)).norm() < 1e-12);
-        assert!((bear_goal(start, goal, 1.0, -1.0) - v(-1.0, -1.0)).norm() < 1e-12);
-        let h = ScriptedHuman::new(start, bear_goal(start, goal, 1.0, 1.0), 1.09);
+    fn a_human_walking_down_bears_left_towards_plus_x_from_the_first_step() {
+        let h = bearing(1.0, 15.0, 1.0, 0.0);
         let s = h.at(1.0);
-        assert!(s.position.x > 0.0 && s.heading > -FRAC_PI_2);
+        let a = 15f64.to_radians();
+        assert!((s.position - v(libm::sin(a), 6.1 - libm::cos(a))).norm() < 1e-12);
+        assert!((s.heading - (-FRAC_PI_2 + a)).abs() < 1e-12);
+        // Right: towards -x.
+        assert!(bearing(-1.0, 15.0, 1.0, 0.0).at(1.0).position.x < 0.0);
+    }
+
+    #[test]
+    fn the_lane_cap_stops_the_drift_and_the_walk_ends_level_with_the_goal() {
+        let h = bearing(1.0, 30.0, 1.0, 0.0);
+        // 1 m sideways after 2 m of walking at 30 degrees; then straight down.
+        let s = h.at(3.0);
+        assert!((s.position.x - 1.0).abs() < 1e-12, "{:?}", s.position);
+        assert!((s.heading + FRAC_PI_2).abs() < 1e-12);
+        let end = h.at(100.0).position;
+        assert!((end - v(1.0, -1.0)).norm() < 1e-12, "{end:?}");
+        assert_eq!(h.end(), end);
+    }
+
+    #[test]
+    fn an_onset_walks_straight_first() {
+        let h = bearing(1.0, 15.0, 1.0, 0.5);
+        assert_eq!(h.at(0.5).position, v(0.0, 5.6));
+        assert!((h.at(0.5).heading + FRAC_PI_2).abs() < 1e-12);
+        assert!(h.at(0.6).position.x > 0.0);
     }
 
     #[test]

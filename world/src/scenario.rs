@@ -12,8 +12,8 @@
 //! | `stop_at_goal` | end the trial at the tick the robot arrives [true] |
 //! | `[robot]` | `start = [x, y]`, `heading_deg`, `goal = [x, y]`, `name` ["jackal"], and the platform's limits `v_max` [2.0], `omega_max` [4.0], `accel_max` [20], `angular_accel_max` [25] |
 //! | `[nav]` | the law's parameters: a preset and overrides ([`onav_nav::params`]) |
-//! | `[mocap]` | the virtual Vicon: `rate_hz` [100], `noise_m` (position std dev) [0.0005], `heading_noise_deg` [0], `seed` [1] |
-//! | `[[human]]` | a scripted human (see [`HumanConfig`]) |
+//! | `[mocap]` | the virtual Vicon: `rate_hz` [100], `noise_m` (position std dev) [0.0005], `heading_noise_deg` [0], `seed` [1]; a tracked hat's gait sway `sway_heading_deg` [0], `sway_position_m` [0], `step_hz` [1.9]; occlusions `dropout_per_s` [0], `dropout_frames` [5], `dropout_robot` [false]; latency `latency_s` [0], `latency_jitter_s` [0] (see [`MocapConfig`]) |
+//! | `[[human]]` | a human (see [`HumanConfig`] and [`Behaviour`]): `start`, `goal`, `speed`, `behaviour` = `straight` \| `bear-left` \| `bear-right` (`bear_deg` [15], `offset_m` lane cap [1.0], `bear_after_s` [0]) \| `pause` (`pause_at_s`, `pause_s`) \| `keep-side` (`side` = `left` \| `right`, `clearance_m` [1.0]) \| `social-force` \| `orca`; `start_s` [0], `id`, `name` |
 //! | `[[recorded]]` | real people from an ETH/UCY file (see [`RecordedConfig`]) |
 //!
 //! Relative paths are relative to the folder of the scenario file.
@@ -137,7 +137,14 @@ impl RobotConfig {
     }
 }
 
-/// The virtual Vicon.
+/// The virtual Vicon. Beyond the noise, what a tracked hat looks like (each off by default; all
+/// seeded by `seed`, each from its own stream so switching one on leaves the others' numbers alone):
+/// gait sway of a walking human's heading (`sway_heading_deg`, at the step frequency `step_hz`) and
+/// position (`sway_position_m` sideways, at half the step frequency: one side-to-side per stride),
+/// occlusion dropouts (a body flagged occluded for `dropout_frames` frames, starting at a rate of
+/// `dropout_per_s` per body; the robot too if `dropout_robot`), and latency (every frame delivered
+/// `latency_s` late plus up to `latency_jitter_s` more, in the order filmed; the lockstep trial
+/// honours it, the live lab's transport has its own).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MocapConfig {
@@ -153,6 +160,37 @@ pub struct MocapConfig {
     /// Seed of the noise (ChaCha8).
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// Amplitude of a walking human's heading sway, degrees.
+    #[serde(default)]
+    pub sway_heading_deg: f64,
+    /// Amplitude of a walking human's sideways sway, m.
+    #[serde(default)]
+    pub sway_position_m: f64,
+    /// Step frequency of the sway, Hz (each human's own within +-0.1 Hz of it).
+    #[serde(default = "default_step_hz")]
+    pub step_hz: f64,
+    /// Occlusions starting per body per second.
+    #[serde(default)]
+    pub dropout_per_s: f64,
+    /// Frames an occlusion lasts.
+    #[serde(default = "default_dropout_frames")]
+    pub dropout_frames: u32,
+    /// The robot's body is occluded too (its loop then fails safe).
+    #[serde(default)]
+    pub dropout_robot: bool,
+    /// Delay from filming to delivery, s.
+    #[serde(default)]
+    pub latency_s: f64,
+    /// Extra delay, uniform in [0, this], s.
+    #[serde(default)]
+    pub latency_jitter_s: f64,
+}
+
+fn default_step_hz() -> f64 {
+    1.9
+}
+fn default_dropout_frames() -> u32 {
+    5
 }
 
 fn default_rate() -> f64 {
@@ -172,23 +210,73 @@ impl Default for MocapConfig {
             noise_m: default_noise(),
             heading_noise_deg: 0.0,
             seed: default_seed(),
+            sway_heading_deg: 0.0,
+            sway_position_m: 0.0,
+            step_hz: default_step_hz(),
+            dropout_per_s: 0.0,
+            dropout_frames: default_dropout_frames(),
+            dropout_robot: false,
+            latency_s: 0.0,
+            latency_jitter_s: 0.0,
         }
     }
 }
 
-/// How a scripted human walks.
+/// How a human walks. The first four are scripted (a path in time, blind to the robot, as the
+/// paper's participants were prompted); the last three react to the robot and to each other.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Behaviour {
     /// Straight from start to goal.
     #[default]
     Straight,
-    /// To the goal shifted `offset_m` to the human's own left (relative to its direction of travel).
+    /// As a participant told "bear to the left": straight for `bear_after_s`, then `bear_deg` off the
+    /// course to their own left until `offset_m` sideways (the lane cap), then parallel to the course
+    /// until level with the goal.
     BearLeft,
-    /// To the goal shifted `offset_m` to the human's own right.
+    /// The same to their own right.
     BearRight,
     /// Straight, standing still for `pause_s` from `pause_at_s`.
     Pause,
+    /// Commits to passing the robot on its own `side` and keeps `clearance_m` from it, else walks to
+    /// the goal.
+    KeepSide,
+    /// Helbing and Molnar's (1995) social force: relaxation to the goal at `speed`, exponential
+    /// repulsion from every other agent, the robot included.
+    SocialForce,
+    /// ORCA (van den Berg et al. 2011): the velocity nearest the preferred one that avoids every
+    /// other agent, the robot included, for a time horizon.
+    Orca,
+}
+
+impl Behaviour {
+    /// The behaviour reacts to the robot and to the other humans (stepped with the world).
+    pub fn is_reactive(self) -> bool {
+        matches!(
+            self,
+            Behaviour::KeepSide | Behaviour::SocialForce | Behaviour::Orca
+        )
+    }
+}
+
+/// A side of the human's own direction of travel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HumanSide {
+    /// The human's own left.
+    Left,
+    /// The human's own right.
+    Right,
+}
+
+impl HumanSide {
+    /// +1 for left, -1 for right.
+    pub fn sign(self) -> f64 {
+        match self {
+            HumanSide::Left => 1.0,
+            HumanSide::Right => -1.0,
+        }
+    }
 }
 
 /// A scripted human: walks from `start` to `goal` at `speed`, then stands at the goal.
@@ -208,9 +296,18 @@ pub struct HumanConfig {
     /// How the human walks.
     #[serde(default)]
     pub behaviour: Behaviour,
-    /// The sideways shift of the goal when bearing left or right, m.
+    /// The lane cap when bearing left or right: the human stops drifting sideways this far from
+    /// the course, m.
     #[serde(default = "default_offset")]
     pub offset_m: f64,
+    /// The angle off the course when bearing left or right, degrees in (0, 90) [15].
+    pub bear_deg: Option<f64>,
+    /// When the bearing starts, s of walking [0: from the first step, as a prompted participant].
+    pub bear_after_s: Option<f64>,
+    /// The side a keep-side human passes the robot on (its own left or right).
+    pub side: Option<HumanSide>,
+    /// The clearance a keep-side human keeps from the robot, m [1.0].
+    pub clearance_m: Option<f64>,
     /// When the pause starts, s (behaviour "pause").
     pub pause_at_s: Option<f64>,
     /// How long the pause lasts, s (behaviour "pause").
@@ -223,6 +320,11 @@ pub struct HumanConfig {
 fn default_offset() -> f64 {
     1.0
 }
+
+/// The default angle of a bearing human, degrees.
+pub const DEFAULT_BEAR_DEG: f64 = 15.0;
+/// The default clearance of a keep-side human, m.
+pub const DEFAULT_CLEARANCE_M: f64 = 1.0;
 
 /// Real people: the tracks of an ETH/UCY file (`frame ped_id x y`, 25 frames/s) in the trial's time window.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -421,6 +523,33 @@ impl Scenario {
             "mocap.heading_noise_deg",
             format!("{} is not >= 0", m.heading_noise_deg),
         )?;
+        for (field, v, max) in [
+            ("mocap.sway_heading_deg", m.sway_heading_deg, 45.0),
+            ("mocap.sway_position_m", m.sway_position_m, 0.5),
+            ("mocap.latency_s", m.latency_s, 1.0),
+            ("mocap.latency_jitter_s", m.latency_jitter_s, 1.0),
+        ] {
+            check(
+                v.is_finite() && (0.0..=max).contains(&v),
+                field,
+                format!("{v} is not in [0, {max}]"),
+            )?;
+        }
+        check(
+            m.step_hz.is_finite() && m.step_hz > 0.1 && m.step_hz <= 5.0,
+            "mocap.step_hz",
+            format!("{} is not in (0.1, 5]", m.step_hz),
+        )?;
+        check(
+            m.dropout_per_s.is_finite() && m.dropout_per_s >= 0.0 && m.dropout_per_s <= m.rate_hz,
+            "mocap.dropout_per_s",
+            format!("{} is not in [0, rate_hz]", m.dropout_per_s),
+        )?;
+        check(
+            m.dropout_frames >= 1,
+            "mocap.dropout_frames",
+            "must be at least 1",
+        )?;
 
         let mut ids = Vec::new();
         for (i, h) in self.humans.iter().enumerate() {
@@ -442,11 +571,66 @@ impl Scenario {
                 f("start_s"),
                 format!("{} is not >= 0", h.start_s),
             )?;
-            if matches!(h.behaviour, Behaviour::BearLeft | Behaviour::BearRight) {
+            let bearing = matches!(h.behaviour, Behaviour::BearLeft | Behaviour::BearRight);
+            if bearing {
                 check(
                     h.start != h.goal,
                     f("goal"),
                     "must differ from start to bear left or right",
+                )?;
+            }
+            for (key, given) in [
+                ("bear_deg", h.bear_deg.is_some()),
+                ("bear_after_s", h.bear_after_s.is_some()),
+            ] {
+                check(
+                    bearing || !given,
+                    f(key),
+                    "only applies to behaviour \"bear-left\" or \"bear-right\"",
+                )?;
+            }
+            if let Some(b) = h.bear_deg {
+                check(
+                    b.is_finite() && b > 0.0 && b < 90.0,
+                    f("bear_deg"),
+                    format!("{b} is not in (0, 90)"),
+                )?;
+            }
+            if let Some(a) = h.bear_after_s {
+                check(
+                    a.is_finite() && a >= 0.0,
+                    f("bear_after_s"),
+                    format!("{a} is not >= 0"),
+                )?;
+            }
+            let keep_side = h.behaviour == Behaviour::KeepSide;
+            check(
+                !keep_side || h.side.is_some(),
+                f("side"),
+                "required with behaviour \"keep-side\" (\"left\" or \"right\")",
+            )?;
+            for (key, given) in [
+                ("side", h.side.is_some()),
+                ("clearance_m", h.clearance_m.is_some()),
+            ] {
+                check(
+                    keep_side || !given,
+                    f(key),
+                    "only applies to behaviour \"keep-side\"",
+                )?;
+            }
+            if let Some(c) = h.clearance_m {
+                check(
+                    c.is_finite() && c >= 0.0,
+                    f("clearance_m"),
+                    format!("{c} is not >= 0"),
+                )?;
+            }
+            if h.behaviour.is_reactive() {
+                check(
+                    h.start != h.goal,
+                    f("goal"),
+                    "must differ from start for a reactive human",
                 )?;
             }
             match (h.behaviour, h.pause_at_s, h.pause_s) {
@@ -616,6 +800,38 @@ speed = 1.09
         assert!(err.starts_with("mocap.rate_hz"), "{err}");
         let err = err_of(&format!("{HEAD_ON}[mocap]\nnoise_m = -0.001\n"));
         assert!(err.starts_with("mocap.noise_m"), "{err}");
+        for (mocap, field) in [
+            ("dropout_frames = 0", "mocap.dropout_frames"),
+            ("latency_s = -0.01", "mocap.latency_s"),
+            ("sway_heading_deg = 90", "mocap.sway_heading_deg"),
+            ("step_hz = 0", "mocap.step_hz"),
+        ] {
+            let err = err_of(&format!("{HEAD_ON}[mocap]\n{mocap}\n"));
+            assert!(err.starts_with(field), "{mocap}: {err}");
+        }
+        for (human, field) in [
+            (
+                "behaviour = \"bear-left\"\nbear_deg = 95",
+                "human[0].bear_deg",
+            ),
+            ("bear_deg = 10", "human[0].bear_deg"),
+            (
+                "behaviour = \"bear-right\"\nbear_after_s = -1",
+                "human[0].bear_after_s",
+            ),
+            ("behaviour = \"keep-side\"", "human[0].side"),
+            ("side = \"left\"", "human[0].side"),
+            (
+                "behaviour = \"keep-side\"\nside = \"left\"\nclearance_m = -1",
+                "human[0].clearance_m",
+            ),
+        ] {
+            let err =
+                err_of(&HEAD_ON.replacen("speed = 1.09", &format!("speed = 1.09\n{human}"), 1));
+            assert!(err.starts_with(field), "{human}: {err}");
+        }
+        let ok = HEAD_ON.replacen("speed = 1.09", "speed = 1.09\nbehaviour = \"orca\"", 1);
+        assert!(Scenario::from_toml_str(&ok, Path::new(".")).is_ok());
     }
 
     #[test]

@@ -9,6 +9,7 @@
 
 use crate::jackal::Jackal;
 use crate::movers::{load_eth, Mover, MoverState, ScriptedHuman, TrackError};
+use crate::reactive::{Agent, ReactiveHuman, STEP_NS};
 use crate::scenario::{MocapConfig, Scenario, MAX_HUMANS};
 use nalgebra::Vector2;
 use onav_bus::{Body, MocapFrame};
@@ -61,6 +62,8 @@ pub struct World {
     /// The humans, in body order.
     pub humans: Vec<SimHuman>,
     t_ns: u64,
+    /// The next step of the reactive humans (None: there are none).
+    next_step_ns: Option<u64>,
 }
 
 impl World {
@@ -83,10 +86,14 @@ impl World {
         let mut humans = Vec::new();
         for h in &scenario.humans {
             let id = h.id.unwrap_or_else(|| fresh_id(&mut used));
+            let mover = match ReactiveHuman::from_config(h) {
+                Some(reactive) => Mover::Reactive(reactive),
+                None => Mover::Scripted(ScriptedHuman::from_config(h)),
+            };
             humans.push(SimHuman {
                 id,
                 name: h.name.clone().unwrap_or_else(|| format!("h{id}")),
-                mover: Mover::Scripted(ScriptedHuman::from_config(h)),
+                mover,
                 ped_id: None,
             });
         }
@@ -135,11 +142,13 @@ impl World {
                 });
             }
         }
+        let reactive = humans.iter().any(|h| matches!(h.mover, Mover::Reactive(_)));
         Ok(World {
             jackal: Jackal::new(pose, r.limits()),
             robot_name: r.name.clone(),
             humans,
             t_ns: 0,
+            next_step_ns: reactive.then_some(0),
         })
     }
 
@@ -153,11 +162,94 @@ impl World {
         ns_to_s(self.t_ns)
     }
 
-    /// Advances to `t_ns` (no-op if not later): the robot drives its held command, the humans follow their script.
+    /// Advances to `t_ns` (no-op if not later): the robot drives its held command, the humans follow their script,
+    /// and the reactive humans take a step at every multiple of [`STEP_NS`] up to `t_ns` (the first at 0).
     pub fn advance_to(&mut self, t_ns: u64) {
+        while let Some(step_ns) = self.next_step_ns.filter(|s| *s <= t_ns) {
+            self.drive_to(step_ns);
+            self.step_reactive();
+            self.next_step_ns = Some(step_ns + STEP_NS);
+        }
+        self.drive_to(t_ns);
+    }
+
+    fn drive_to(&mut self, t_ns: u64) {
         if t_ns > self.t_ns {
             self.jackal.advance(ns_to_s(t_ns - self.t_ns));
             self.t_ns = t_ns;
+        }
+    }
+
+    /// Every agent as it is now (the robot first, then the humans present, in body order, with
+    /// their index), for the reactive humans' step.
+    fn agents_now(&self) -> Vec<(Option<usize>, Agent)> {
+        let t = self.t();
+        let h = STEP_NS as f64 * 1e-9;
+        let pose = self.jackal.pose;
+        let mut out = Vec::with_capacity(self.humans.len() + 1);
+        out.push((
+            None,
+            Agent {
+                position: pose.position,
+                velocity: nalgebra::Vector2::new(libm::cos(pose.theta), libm::sin(pose.theta))
+                    * self.jackal.v,
+                robot: true,
+                orca: false,
+            },
+        ));
+        for (k, human) in self.humans.iter().enumerate() {
+            let (position, velocity, orca) = match &human.mover {
+                Mover::Reactive(r) => (
+                    r.position_at(t),
+                    r.velocity,
+                    r.model == crate::reactive::Model::Orca,
+                ),
+                other => {
+                    let now = other.at(t);
+                    if !now.present {
+                        continue;
+                    }
+                    let before = other.at(t - h);
+                    let velocity = if before.present {
+                        (now.position - before.position) / h
+                    } else {
+                        nalgebra::Vector2::zeros()
+                    };
+                    (now.position, velocity, false)
+                }
+            };
+            out.push((
+                Some(k),
+                Agent {
+                    position,
+                    velocity,
+                    robot: false,
+                    orca,
+                },
+            ));
+        }
+        out
+    }
+
+    /// One step of every reactive human, all seeing the same instant.
+    fn step_reactive(&mut self) {
+        let t = self.t();
+        let agents = self.agents_now();
+        let mut others = Vec::with_capacity(agents.len());
+        for k in 0..self.humans.len() {
+            if !matches!(self.humans[k].mover, Mover::Reactive(_)) {
+                continue;
+            }
+            others.clear();
+            others.extend(
+                agents
+                    .iter()
+                    .filter(|(i, _)| *i != Some(k))
+                    .map(|(_, a)| *a),
+            );
+            if let Mover::Reactive(r) = &mut self.humans[k].mover {
+                r.step(t, &others);
+            }
         }
     }
 
@@ -177,7 +269,9 @@ pub fn s_to_ns(s: f64) -> u64 {
     (s * 1e9).round().max(0.0) as u64
 }
 
-/// The virtual Vicon: frames of a [`World`] at its rate, with seeded noise.
+/// The virtual Vicon: frames of a [`World`] at its rate, with seeded noise, and, when the
+/// `[mocap]` table asks, a tracked hat's gait sway, occlusion dropouts and latency
+/// ([`MocapConfig`]).
 #[derive(Clone, Debug)]
 pub struct VirtualVicon {
     frame_period_ns: u64,
@@ -186,6 +280,35 @@ pub struct VirtualVicon {
     rng: ChaCha8Rng,
     frame_number: u64,
     template: MocapFrame,
+    sway_heading: f64,
+    sway_position_m: f64,
+    /// Per human: (step frequency Hz, phase rad).
+    gait: Vec<(f64, f64)>,
+    /// Per human: the true position at the previous frame (for the walking speed).
+    last_truth: Vec<Option<Vector2<f64>>>,
+    dropout_p: f64,
+    dropout_frames: u32,
+    dropout_robot: bool,
+    /// Per body (robot first): frames of occlusion left.
+    occluded_left: Vec<u32>,
+    dropout_rng: ChaCha8Rng,
+    latency_ns: u64,
+    jitter_s: f64,
+    latency_rng: ChaCha8Rng,
+}
+
+/// A human slower than this (m/s) stands: no gait sway.
+const WALKING_SPEED: f64 = 0.2;
+
+/// The ChaCha8 stream of each seeded feature (the noise keeps stream 0).
+const SWAY_STREAM: u64 = 1;
+const DROPOUT_STREAM: u64 = 2;
+const LATENCY_STREAM: u64 = 3;
+
+fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
 }
 
 impl VirtualVicon {
@@ -201,6 +324,16 @@ impl VirtualVicon {
         for h in &world.humans {
             template.push(Body::tracked(h.id, &h.name, [0.0; 3], [1.0, 0.0, 0.0, 0.0]));
         }
+        let mut sway_rng = stream(mocap.seed, SWAY_STREAM);
+        let gait = world
+            .humans
+            .iter()
+            .map(|_| {
+                let df: f64 = sway_rng.gen_range(-0.1..=0.1);
+                let phase: f64 = sway_rng.gen_range(0.0..core::f64::consts::TAU);
+                (mocap.step_hz + df, phase)
+            })
+            .collect();
         VirtualVicon {
             frame_period_ns: s_to_ns(1.0 / mocap.rate_hz).max(1),
             noise_m: mocap.noise_m,
@@ -208,6 +341,48 @@ impl VirtualVicon {
             rng: ChaCha8Rng::seed_from_u64(mocap.seed),
             frame_number: 0,
             template,
+            sway_heading: mocap.sway_heading_deg.to_radians(),
+            sway_position_m: mocap.sway_position_m,
+            gait,
+            last_truth: vec![None; world.humans.len()],
+            dropout_p: mocap.dropout_per_s / mocap.rate_hz,
+            dropout_frames: mocap.dropout_frames,
+            dropout_robot: mocap.dropout_robot,
+            occluded_left: vec![0; world.humans.len() + 1],
+            dropout_rng: stream(mocap.seed, DROPOUT_STREAM),
+            latency_ns: s_to_ns(mocap.latency_s),
+            jitter_s: mocap.latency_jitter_s,
+            latency_rng: stream(mocap.seed, LATENCY_STREAM),
+        }
+    }
+
+    /// How late the frame just filmed is delivered, ns: `latency_s` plus a seeded uniform share of
+    /// `latency_jitter_s` (0 with neither). Call once per frame.
+    pub fn delay_ns(&mut self) -> u64 {
+        if self.jitter_s > 0.0 {
+            let extra: f64 = self.latency_rng.gen_range(0.0..=self.jitter_s);
+            self.latency_ns + s_to_ns(extra)
+        } else {
+            self.latency_ns
+        }
+    }
+
+    /// Whether body `k` (0 the robot) is occluded in this frame (draws for every body every frame
+    /// while dropouts are on, so one body's occlusion never shifts another's).
+    fn occluded(&mut self, k: usize) -> bool {
+        if self.dropout_p <= 0.0 {
+            return false;
+        }
+        let draw: f64 = self.dropout_rng.gen();
+        let left = &mut self.occluded_left[k];
+        if *left == 0 && draw < self.dropout_p {
+            *left = self.dropout_frames;
+        }
+        if *left > 0 {
+            *left -= 1;
+            k > 0 || self.dropout_robot
+        } else {
+            false
         }
     }
 
@@ -251,12 +426,31 @@ impl VirtualVicon {
         let (pos, quat) = self.measure(pose.position, ROBOT_MARKER_Z, pose.theta);
         frame.bodies[0].pos = pos;
         frame.bodies[0].quat = quat;
+        if self.occluded(0) {
+            frame.bodies[0].flags = Body::OCCLUDED;
+        }
+        let t = world.t();
+        let dt_frame = self.frame_period_ns as f64 * 1e-9;
         for i in 0..world.humans.len() {
             let s = world.human_state(i);
+            // The hat sways while its wearer walks.
+            let walking = s.present
+                && self.last_truth[i]
+                    .is_some_and(|p| (s.position - p).norm() > WALKING_SPEED * dt_frame);
+            self.last_truth[i] = s.present.then_some(s.position);
+            let (mut position, mut heading) = (s.position, s.heading);
+            if walking && (self.sway_heading > 0.0 || self.sway_position_m > 0.0) {
+                let (f, phase) = self.gait[i];
+                let step = core::f64::consts::TAU * f * t + phase;
+                heading += self.sway_heading * libm::sin(step);
+                let side = libm::sin(0.5 * step) * self.sway_position_m;
+                position += Vector2::new(-libm::sin(s.heading), libm::cos(s.heading)) * side;
+            }
             // Noise is drawn for every body of every frame, so presence never shifts the others' noise.
-            let (pos, quat) = self.measure(s.position, HAT_Z, s.heading);
+            let (pos, quat) = self.measure(position, HAT_Z, heading);
+            let hidden = self.occluded(i + 1);
             let body = &mut frame.bodies[i + 1];
-            if s.present {
+            if s.present && !hidden {
                 body.pos = pos;
                 body.quat = quat;
                 body.flags = Body::TRACKED;
@@ -305,6 +499,63 @@ mod tests {
         assert_eq!(robot.position, Vector2::zeros());
         assert_eq!(humans.len(), 2);
         assert_eq!(vicon.next_frame_ns(), 10_000_000);
+    }
+
+    #[test]
+    fn a_tracked_hat_sways_drops_out_and_arrives_late_as_configured() {
+        let mut s = head_on(0.0, 3);
+        s.mocap.sway_heading_deg = 3.0;
+        s.mocap.sway_position_m = 0.03;
+        s.mocap.dropout_per_s = 2.0;
+        s.mocap.dropout_frames = 4;
+        s.mocap.latency_s = 0.02;
+        s.mocap.latency_jitter_s = 0.01;
+        let mut world = World::from_scenario(&s).expect("world");
+        let mut vicon = VirtualVicon::new(&s.mocap, &world);
+        let (mut max_dh, mut max_dx, mut occluded, mut runs) = (0.0f64, 0.0f64, 0, 0);
+        let mut was_occluded = false;
+        for n in 0..1000u64 {
+            world.advance_to(n * 10_000_000);
+            let frame = vicon.capture(&world);
+            let delay = vicon.delay_ns();
+            assert!((20_000_000..=30_000_000).contains(&delay), "{delay}");
+            assert_eq!(
+                frame.bodies[0].flags,
+                Body::TRACKED,
+                "the robot is not occluded"
+            );
+            let truth = world.human_state(0);
+            let body = &frame.bodies[1];
+            let hidden = body.flags & Body::TRACKED == 0;
+            if hidden {
+                occluded += 1;
+                if !was_occluded {
+                    runs += 1;
+                }
+            } else if truth.position.y > -0.9 {
+                // Walking (until the goal at y = -1): heading and sideways position sway.
+                max_dh = max_dh.max((yaw_of(&body.quat) - truth.heading).abs());
+                max_dx = max_dx.max((body.pos[0] - truth.position.x).abs());
+            }
+            was_occluded = hidden;
+        }
+        assert!(
+            (max_dh.to_degrees() - 3.0).abs() < 0.3,
+            "{}",
+            max_dh.to_degrees()
+        );
+        assert!((max_dx - 0.03).abs() < 0.005, "{max_dx}");
+        // About 2 a second for 10 s, 4 frames each.
+        assert!((8..=40).contains(&runs), "{runs}");
+        assert_eq!(occluded % 4, 0, "whole runs of 4 frames: {occluded}");
+        // Off by default: the same frames as before the options existed.
+        let plain = head_on(0.0005, 3);
+        let world = World::from_scenario(&plain).expect("world");
+        let mut vicon = VirtualVicon::new(&plain.mocap, &world);
+        assert_eq!(vicon.delay_ns(), 0);
+        assert!(vicon.capture(&world).bodies()[1..]
+            .iter()
+            .all(|b| b.flags == Body::TRACKED));
     }
 
     #[test]
