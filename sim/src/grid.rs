@@ -71,7 +71,55 @@ impl Lean {
     }
 }
 
-/// The scenario of one trial of the grid with the law preset `preset`.
+/// How the grid's human walks when prompted to bear: the angle off the course from the first step
+/// (or after an onset) and the lane cap ([`Behaviour::BearLeft`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HumanModel {
+    /// The angle off the course, degrees.
+    pub bear_deg: f64,
+    /// Walking time before the bearing starts, s.
+    pub onset_s: f64,
+    /// The lane cap, m.
+    pub lane_m: f64,
+}
+
+impl Default for HumanModel {
+    /// The prompted participant: 15 degrees from the first step, 1 m lane cap.
+    fn default() -> Self {
+        HumanModel {
+            bear_deg: onav_world::scenario::DEFAULT_BEAR_DEG,
+            onset_s: 0.0,
+            lane_m: 1.0,
+        }
+    }
+}
+
+impl HumanModel {
+    /// "bear 15° from t = 0 (lane cap 1 m)".
+    pub fn describe(&self) -> String {
+        format!(
+            "bear {}° from t = {} s (lane cap {} m)",
+            self.bear_deg, self.onset_s, self.lane_m
+        )
+    }
+}
+
+/// `base` with every key `top` sets replaced (the `[nav]` overrides of a grid or sweep).
+pub fn overlay_nav(base: &NavConfig, top: &NavConfig) -> Result<NavConfig, TrialError> {
+    let fail = |e: &dyn std::fmt::Display| {
+        TrialError::Scenario(onav_world::scenario::ScenarioError::Invalid {
+            field: "nav".into(),
+            message: e.to_string(),
+        })
+    };
+    let mut table = toml::Table::try_from(base).map_err(|e| fail(&e))?;
+    for (k, v) in toml::Table::try_from(top).map_err(|e| fail(&e))? {
+        table.insert(k, v);
+    }
+    table.try_into().map_err(|e| fail(&e))
+}
+
+/// The scenario of one trial of the grid with the law preset `preset` and the prompted human.
 pub fn grid_scenario_for(
     preset: &str,
     robot_bias: Lean,
@@ -79,6 +127,26 @@ pub fn grid_scenario_for(
     beta_deg: f64,
     seed: u64,
 ) -> Scenario {
+    grid_scenario_with(
+        preset,
+        robot_bias,
+        human,
+        beta_deg,
+        seed,
+        &HumanModel::default(),
+    )
+}
+
+/// The scenario of one trial of the grid with the law preset `preset` and the human model `model`.
+pub fn grid_scenario_with(
+    preset: &str,
+    robot_bias: Lean,
+    human: Lean,
+    beta_deg: f64,
+    seed: u64,
+    model: &HumanModel,
+) -> Scenario {
+    let bearing = human != Lean::U;
     Scenario {
         name: format!(
             "deadlock-{}{}-beta{}-seed{}",
@@ -119,7 +187,11 @@ pub fn grid_scenario_for(
             goal: [0.0, -1.0],
             speed: 1.09,
             behaviour: human.behaviour(),
-            offset_m: 1.0,
+            offset_m: model.lane_m,
+            bear_deg: bearing.then_some(model.bear_deg),
+            bear_after_s: bearing.then_some(model.onset_s),
+            side: None,
+            clearance_m: None,
             pause_at_s: None,
             pause_s: None,
             start_s: 0.0,
@@ -180,9 +252,38 @@ pub struct GridSpec {
     pub trials: usize,
     /// The first seed (trial i uses seed + i).
     pub seed: u64,
+    /// How the human bears when prompted.
+    pub human: HumanModel,
+    /// `[nav]` keys set over the preset (bias and beta are the grid's own).
+    pub nav: NavConfig,
 }
 
 impl GridSpec {
+    /// The paper's grid: `trials` seeds from `seed`, the prompted human, the preset as it is.
+    pub fn new(preset: &str, trials: usize, seed: u64) -> GridSpec {
+        GridSpec {
+            preset: preset.to_string(),
+            trials,
+            seed,
+            human: HumanModel::default(),
+            nav: NavConfig::default(),
+        }
+    }
+
+    /// The scenario of one trial.
+    pub fn scenario(
+        &self,
+        robot_bias: Lean,
+        human: Lean,
+        beta_deg: f64,
+        seed: u64,
+    ) -> Result<Scenario, TrialError> {
+        let mut s =
+            grid_scenario_with(&self.preset, robot_bias, human, beta_deg, seed, &self.human);
+        s.nav = overlay_nav(&self.nav, &s.nav)?;
+        Ok(s)
+    }
+
     /// Every trial's (robot bias, human, beta, seed), in result order.
     pub fn cases(&self) -> Vec<(Lean, Lean, f64, u64)> {
         let mut out = Vec::with_capacity(18 * self.trials);
@@ -227,12 +328,8 @@ pub fn run_grid(
     threads: usize,
     on_done: &(dyn Fn() + Sync),
 ) -> Result<GridRun, TrialError> {
-    NavConfig {
-        preset: Some(spec.preset.clone()),
-        ..NavConfig::default()
-    }
-    .resolve()
-    .map_err(|e| TrialError::Scenario(e.into()))?;
+    spec.scenario(Lean::U, Lean::U, BETAS_DEG[0], spec.seed)?
+        .nav_params()?;
     let cases = spec.cases();
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<TrialOutcome>>> =
@@ -244,19 +341,21 @@ pub fn run_grid(
                 let Some(&(rb, h, beta, seed)) = cases.get(i) else {
                     break;
                 };
-                let scenario = grid_scenario_for(&spec.preset, rb, h, beta, seed);
-                let out = run_trial(&scenario).map(|r| {
-                    let entry = GridEntry {
-                        robot_bias: rb,
-                        human: h,
-                        beta_deg: beta,
-                        seed,
-                        scenario: r.scenario.clone(),
-                        params: r.params,
-                        metrics: r.metrics.clone(),
-                    };
-                    (entry, paths_of(&r))
-                });
+                let out = spec
+                    .scenario(rb, h, beta, seed)
+                    .and_then(|s| run_trial(&s))
+                    .map(|r| {
+                        let entry = GridEntry {
+                            robot_bias: rb,
+                            human: h,
+                            beta_deg: beta,
+                            seed,
+                            scenario: r.scenario.clone(),
+                            params: r.params,
+                            metrics: r.metrics.clone(),
+                        };
+                        (entry, paths_of(&r))
+                    });
                 if let Ok(mut slots) = results.lock() {
                     slots[i] = Some(out);
                 }

@@ -1,8 +1,10 @@
 //! onav's virtual lab on top of its world (`onav-world`: scenarios, movers, the Jackal, the virtual
 //! Vicon, metrics):
-//! - [`trial`]: [`trial::run_trial`], deterministic, and its data (summary, trajectory);
+//! - [`trial`]: [`trial::run_trial`], deterministic, the loop's own tick on simulated time, and its data
+//!   (summary, trajectory);
 //! - [`grid`]: the paper's 9 configurations x 2 betas x N seeds;
-//! - [`plot`]: the PNGs, one module per figure (trial, grid, bifurcation);
+//! - [`sweep`]: one configuration over the human's bearing angle and onset (adapt, keep, collide);
+//! - [`plot`]: the PNGs, one module per figure (trial, grid, bifurcation, sweep);
 //! - [`files`]: a trial's directory (`summary.json`, `trajectory.csv`, `trial.png`);
 //! - [`live`]: the lab as a process (`onav-sim live`), on the bus or as Vicon UDP.
 //!
@@ -20,4 +22,5 @@ pub mod files;
 pub mod grid;
 pub mod live;
 pub mod plot;
+pub mod sweep;
 pub mod trial;

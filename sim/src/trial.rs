@@ -1,23 +1,30 @@
-//! One lockstep trial: the world, the virtual Vicon and the law, advanced together at the loop period, and its
-//! data in the forms of its files (`summary.json`, `trajectory.csv`; [`crate::files`] writes them with the
-//! plot).
+//! One lockstep trial: the world, the virtual Vicon and the loop's own tick, advanced together at the loop
+//! period, and its data in the forms of its files (`summary.json`, `trajectory.csv`; [`crate::files`] writes
+//! them with the plot).
 //!
-//! Each tick n at t = n * period_s: the Vicon frames due by t are filmed (the world advanced to each frame's
-//! time), the law reads the newest frame through [`Observer::observe`] and steps with dt = period_s, the Jackal
-//! takes the command and drives it until the next event. Row n of the trajectory is the true state at t with
-//! the law's output of that tick; row 0 is the start. The trial ends after `duration_s`, or at the tick the
+//! Each tick n at t = n * period_s, as `onav-loop` ticks (`rt-loop`'s `LiveLoop::tick`) but on simulated
+//! time: the Vicon frames due by t are filmed (the world advanced to each frame's time) and delivered after
+//! the `[mocap]` latency; the newest frame delivered since the last tick is the fresh one; it goes through
+//! [`Observer::observe`], the watchdog ([`Watchdog::update`], fed the tick's simulated time) gives its
+//! verdict, and [`LoopLaw::step`] (hold, law step, failsafe, arrival latch) gives the command with dt =
+//! period_s; the Jackal takes the command and drives it until the next event. So every figure of the sim is
+//! the robot's code. Row n of the trajectory is the true state at t with the tick's output; row 0 is the
+//! start. The trial ends after `duration_s`, or at the tick the
 //! robot arrives when `stop_at_goal` is set. Nothing reads a clock: the same scenario and seed give the same
 //! bits, and [`TrialResult::trajectory_csv`] formats every number exactly (shortest round-trip form).
 
 use nalgebra::Vector2;
-use onav_bus::{DriveMode, NO_FOCAL};
-use onav_nav::law::{step, LawState, Observation};
-use onav_nav::observe::{Observer, NO_HUMANS};
+use onav_bus::{DriveMode, MocapFrame, NO_FOCAL};
+use onav_nav::law::RobotPose;
+use onav_nav::observe::{ObserveError, Observer, NO_HUMANS};
 use onav_nav::params::NavParams;
+use onav_nav::tick::{HeldInput, LawTick, LoopLaw};
+use onav_nav::watchdog::{FrameCheck, Health, Watchdog, WatchdogConfig};
 use onav_world::metrics::{HumanPass, Metrics, MetricsRecorder, TickSample};
 use onav_world::scenario::{Scenario, ScenarioError};
 use onav_world::vicon::{ns_to_s, s_to_ns, VirtualVicon, World, WorldError};
 use serde::Serialize;
+use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -186,8 +193,32 @@ pub fn push_num(out: &mut String, v: f64) {
     };
 }
 
+/// What one tick of a lockstep trial saw and did, for [`run_trial_observed`].
+#[derive(Clone, Copy, Debug)]
+pub struct TickRecord<'a> {
+    /// The tick number (from 0).
+    pub tick: u64,
+    /// The tick's time, ns of simulated time.
+    pub t_ns: u64,
+    /// The frame delivered since the previous tick (the newest, if several), as the loop would
+    /// read it from `onav/mocap/frames`.
+    pub fresh: Option<&'a MocapFrame>,
+    /// The watchdog's verdict at this tick.
+    pub health: Health,
+    /// What the loop's tick produced.
+    pub out: &'a LawTick,
+}
+
 /// Runs a scenario in lockstep (see the module docs).
 pub fn run_trial(scenario: &Scenario) -> Result<TrialResult, TrialError> {
+    run_trial_observed(scenario, &mut |_| {})
+}
+
+/// Runs a scenario in lockstep, showing `on_tick` every tick's input and output.
+pub fn run_trial_observed(
+    scenario: &Scenario,
+    on_tick: &mut dyn FnMut(&TickRecord<'_>),
+) -> Result<TrialResult, TrialError> {
     scenario.validate()?;
     let params = scenario.nav_params()?;
     let mut world = World::from_scenario(scenario)?;
@@ -207,9 +238,15 @@ pub fn run_trial(scenario: &Scenario) -> Result<TrialResult, TrialError> {
         scenario.collision_radius_m,
         scenario.pass_radius_m,
     );
-    let mut state = LawState::new(start);
-    let mut frame = None;
-    let mut buf = NO_HUMANS;
+    // The loop's own tick and watchdog, on simulated time.
+    let mut core = LoopLaw::default();
+    let mut watchdog = Watchdog::new(WatchdogConfig::for_period(period_ns, None));
+    // Frames filmed and not yet delivered (latency), in delivery order.
+    let mut in_flight: VecDeque<(u64, MocapFrame)> = VecDeque::new();
+    let mut last_delivery_ns = 0u64;
+    let mut fresh_frame = MocapFrame::EMPTY;
+    let mut humans = NO_HUMANS;
+    let mut held: Option<(RobotPose, usize, u64, u64)> = None;
     let mut rows = Vec::with_capacity(ticks as usize + 1);
     let mut human_xy = Vec::with_capacity((ticks as usize + 1) * n_h);
     let mut truth: Vec<(u32, Option<Vector2<f64>>)> = Vec::with_capacity(n_h);
@@ -217,36 +254,53 @@ pub fn run_trial(scenario: &Scenario) -> Result<TrialResult, TrialError> {
     for n in 0..=ticks {
         let t_ns = n * period_ns;
         while vicon.next_frame_ns() <= t_ns {
-            world.advance_to(vicon.next_frame_ns());
-            frame = Some(vicon.capture(&world));
+            let filmed_ns = vicon.next_frame_ns();
+            world.advance_to(filmed_ns);
+            let mut frame = vicon.capture(&world);
+            // Delivered in the order filmed, never before the one before it.
+            let delivery_ns = (filmed_ns + vicon.delay_ns()).max(last_delivery_ns);
+            last_delivery_ns = delivery_ns;
+            frame.publish_time_ns = delivery_ns;
+            in_flight.push_back((delivery_ns, frame));
         }
         world.advance_to(t_ns);
-        let seen = frame.as_ref().map(|f| observer.observe(f, &mut buf));
-        let (cmd_v, cmd_omega, arrived, nav) = match seen {
-            Some(Ok((robot, humans))) => {
-                let out = step(
-                    &state,
-                    &Observation {
-                        robot,
-                        goal,
-                        humans,
-                    },
-                    &params,
-                    dt,
-                );
-                state = out.state;
-                (
-                    out.command.v,
-                    out.command.omega,
-                    out.command.mode == DriveMode::Arrived,
-                    Some(out.nav),
-                )
+        // What the loop's `latest_into` would give now: the newest frame delivered since the last tick.
+        let mut fresh = false;
+        while in_flight.front().is_some_and(|(d, _)| *d <= t_ns) {
+            if let Some((_, frame)) = in_flight.pop_front() {
+                fresh_frame = frame;
+                fresh = true;
             }
-            // No usable robot pose: hold still (the live loop's failsafe).
-            _ => (0.0, 0.0, false, None),
-        };
+        }
+        let check = fresh.then(|| match observer.observe(&fresh_frame, &mut humans) {
+            Ok((robot, seen)) => {
+                held = Some((robot, seen.len(), fresh_frame.frame_number, fresh_frame.seq));
+                FrameCheck::Valid
+            }
+            Err(ObserveError::RobotNotFinite) => FrameCheck::NonFinitePose,
+            Err(ObserveError::RobotMissing | ObserveError::RobotNotTracked) => {
+                FrameCheck::RobotNotTracked
+            }
+        });
+        watchdog.update(t_ns, check);
+        let health = watchdog.health();
+        let input = held.map(|(robot, k, frame_number, seq)| HeldInput {
+            robot,
+            humans: &humans[..k],
+            frame_number,
+            seq,
+        });
+        let out = core.step(n, health, input, goal, &params, dt);
+        on_tick(&TickRecord {
+            tick: n,
+            t_ns,
+            fresh: fresh.then_some(&fresh_frame),
+            health,
+            out: &out,
+        });
+        let arrived = out.command.mode == DriveMode::Arrived as u32;
         let pose = world.jackal.pose;
-        let (v, omega) = world.jackal.command(cmd_v, cmd_omega, dt);
+        let (v, omega) = world.jackal.command(out.command.v, out.command.omega, dt);
         let t = ns_to_s(t_ns);
 
         truth.clear();
@@ -256,17 +310,19 @@ pub fn run_trial(scenario: &Scenario) -> Result<TrialResult, TrialError> {
             truth.push((h.id, p));
             human_xy.push(p.map_or([f64::NAN; 2], |p| [p.x, p.y]));
         }
-        let focal_id = nav.map_or(NO_FOCAL, |nav| nav.focal_id);
+        let focal_id = out.nav.focal_id;
+        let (z, u) = core.law.map_or((0.0, 0.0), |l| (l.z, l.u));
         recorder.record(&TickSample {
             t,
             position: pose.position,
             v,
             omega,
-            z: state.z,
+            z,
             focal_id: u32::try_from(focal_id).ok(),
             arrived,
             humans: &truth,
         });
+        let stepped = focal_id != NO_FOCAL;
         rows.push(TrialRow {
             t,
             x: pose.position.x,
@@ -274,11 +330,11 @@ pub fn run_trial(scenario: &Scenario) -> Result<TrialResult, TrialError> {
             theta: pose.theta,
             v,
             omega,
-            z: nav.map_or(state.z, |nav| nav.z),
-            u: nav.map_or(state.u, |nav| nav.u),
+            z,
+            u,
             focal_id,
-            eta_h: nav.map_or(0.0, |nav| nav.eta_h),
-            chi: nav.map_or(0.0, |nav| nav.chi),
+            eta_h: if stepped { out.nav.eta_h } else { 0.0 },
+            chi: if stepped { out.nav.chi } else { 0.0 },
         });
         if arrived && scenario.stop_at_goal {
             break;

@@ -3,9 +3,10 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use onav_nav::params::NavParams;
-use onav_sim::grid::{format_table, grid_stats, run_grid, GridSpec};
+use onav_nav::params::{NavConfig, NavParams};
+use onav_sim::grid::{format_table, grid_stats, run_grid, GridSpec, HumanModel, Lean};
 use onav_sim::plot;
+use onav_sim::sweep::{run_sweep, Range, SweepSpec};
 use onav_sim::trial::run_trial;
 use onav_world::scenario::Scenario;
 use std::path::{Path, PathBuf};
@@ -45,6 +46,48 @@ enum Command {
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        #[command(flatten)]
+        human: HumanArgs,
+        /// A `[nav]` key over the preset, as TOML (`--set fov_deg=60 --set reset_without_focal=true`).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// One configuration of the grid over the human's bearing angle and onset: where the robot adapts,
+    /// keeps its bias or collides (sweep.csv, sweep.md, sweep.png).
+    Sweep {
+        /// The law preset.
+        #[arg(long, default_value = "deadlock")]
+        preset: String,
+        /// The configuration: robot bias and human prompt, e.g. LR.
+        #[arg(long, default_value = "LR")]
+        config: String,
+        /// The bearing angles, degrees, FROM:TO:STEP.
+        #[arg(long, default_value = "5:30:2.5")]
+        bear_deg: String,
+        /// The onsets, s, FROM:TO:STEP.
+        #[arg(long, default_value = "0:1:0.1")]
+        onset_s: String,
+        /// The betas, degrees (default both of the paper's).
+        #[arg(long)]
+        beta_deg: Vec<f64>,
+        /// Trials (seeds) per cell.
+        #[arg(long, default_value_t = 5)]
+        trials: usize,
+        /// The first seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The lane cap of the bearing, m.
+        #[arg(long, default_value_t = 1.0)]
+        lane_m: f64,
+        /// A `[nav]` key over the preset, as TOML.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -67,6 +110,43 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// How the prompted human bears (the grid's human model).
+#[derive(clap::Args)]
+struct HumanArgs {
+    /// The angle a prompted human bears off the course, degrees.
+    #[arg(long, default_value_t = onav_world::scenario::DEFAULT_BEAR_DEG)]
+    bear_deg: f64,
+    /// Walking time before the bearing starts, s.
+    #[arg(long, default_value_t = 0.0)]
+    onset_s: f64,
+    /// The lane cap of the bearing, m.
+    #[arg(long, default_value_t = 1.0)]
+    lane_m: f64,
+}
+
+impl HumanArgs {
+    fn model(&self) -> HumanModel {
+        HumanModel {
+            bear_deg: self.bear_deg,
+            onset_s: self.onset_s,
+            lane_m: self.lane_m,
+        }
+    }
+}
+
+/// `--set KEY=VALUE` lines as a `[nav]` table.
+fn nav_overrides(set: &[String]) -> Result<NavConfig> {
+    let mut text = String::new();
+    for kv in set {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("--set {kv:?}: expected KEY=VALUE"))?;
+        text.push_str(&format!("{} = {}\n", k.trim(), v.trim()));
+    }
+    let nav: NavConfig = toml::from_str(&text).context("--set")?;
+    Ok(nav)
 }
 
 fn create(dir: &Path) -> Result<()> {
@@ -101,13 +181,15 @@ fn main() -> Result<()> {
             trials,
             seed,
             threads,
+            human,
+            set,
             out,
         } => {
             create(&out)?;
             let spec = GridSpec {
-                preset,
-                trials,
-                seed,
+                human: human.model(),
+                nav: nav_overrides(&set)?,
+                ..GridSpec::new(&preset, trials, seed)
             };
             let bar = ProgressBar::new(spec.cases().len() as u64);
             bar.set_style(
@@ -132,6 +214,73 @@ fn main() -> Result<()> {
                 trials_s,
                 threads,
                 plotted.elapsed().as_secs_f64(),
+                out.display()
+            );
+        }
+        Command::Sweep {
+            preset,
+            config,
+            bear_deg,
+            onset_s,
+            beta_deg,
+            trials,
+            seed,
+            lane_m,
+            set,
+            threads,
+            out,
+        } => {
+            create(&out)?;
+            let lean = |c: Option<char>| c.and_then(|c| Lean::parse(&c.to_string()));
+            let mut chars = config.chars();
+            let (Some(robot_bias), Some(human), None) =
+                (lean(chars.next()), lean(chars.next()), chars.next())
+            else {
+                anyhow::bail!(
+                    "--config {config:?}: expected two of L, U, R (robot bias, human), e.g. LR"
+                );
+            };
+            let range = |name: &str, text: &str| {
+                Range::parse(text).with_context(|| {
+                    format!("--{name} {text:?}: expected FROM:TO:STEP with TO >= FROM and STEP > 0")
+                })
+            };
+            let spec = SweepSpec {
+                grid: GridSpec {
+                    human: HumanModel {
+                        lane_m,
+                        ..HumanModel::default()
+                    },
+                    nav: nav_overrides(&set)?,
+                    ..GridSpec::new(&preset, trials, seed)
+                },
+                robot_bias,
+                human,
+                bear_deg: range("bear-deg", &bear_deg)?,
+                onset_s: range("onset-s", &onset_s)?,
+                betas_deg: beta_deg,
+            };
+            let started = Instant::now();
+            let run = run_sweep(&spec, threads)?;
+            let secs = started.elapsed().as_secs_f64();
+            let mut md = run.markdown();
+            md.push_str("Boundary (smallest angle from which every larger one adapts in >= 90 % of trials):\n\n");
+            for (beta, onset, from) in run.boundary(0.9) {
+                md.push_str(&format!(
+                    "- beta {beta}°, onset {onset} s: {}\n",
+                    from.map_or("none in the sweep".to_string(), |a| format!("from {a}°"))
+                ));
+            }
+            for (name, text) in [("sweep.csv", run.csv()), ("sweep.md", md.clone())] {
+                let path = out.join(name);
+                std::fs::write(&path, text)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            plot::sweep_plot(&run, &out.join("sweep.png"))?;
+            print!("{md}");
+            println!(
+                "{} trials in {secs:.2} s -> {}",
+                run.cells.iter().map(|c| c.trials).sum::<usize>(),
                 out.display()
             );
         }

@@ -4,7 +4,8 @@
 //!   Fig. 2 bottom row), [`trial_plot`];
 //! - [`grid`]: the deadlock grid (Fig. 7) with its path-length and min-distance summaries (Figs. 8,
 //!   9), [`grid_plot`], [`path_length_plot`], [`min_distance_plot`];
-//! - [`bifurcation`]: the pitchfork (Fig. 4a/4b), [`pitchfork_plot`].
+//! - [`bifurcation`]: the pitchfork (Fig. 4a/4b), [`pitchfork_plot`];
+//! - [`sweep`]: the heat map of where the robot adapts to the human, [`sweep_plot`].
 //!
 //! This module holds what they share: the error, the font, the colours, the axis helpers. The font
 //! (DejaVu Sans) is compiled in and registered with plotters' `ab_glyph` backend, so no fontconfig
@@ -16,10 +17,12 @@ use std::sync::Once;
 
 pub mod bifurcation;
 pub mod grid;
+pub mod sweep;
 pub mod trial;
 
 pub use bifurcation::pitchfork_plot;
 pub use grid::{grid_plot, min_distance_plot, path_length_plot};
+pub use sweep::sweep_plot;
 pub use trial::trial_plot;
 
 /// A plot that could not be drawn or written.
