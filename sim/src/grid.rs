@@ -160,6 +160,7 @@ pub fn grid_scenario_with(
         collision_radius_m: COLLISION_RADIUS_M,
         pass_radius_m: 3.0,
         stop_at_goal: true,
+        stale_after_s: None,
         robot: RobotConfig {
             start: [0.0, 0.0],
             heading_deg: 90.0,

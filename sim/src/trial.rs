@@ -240,7 +240,10 @@ pub fn run_trial_observed(
     );
     // The loop's own tick and watchdog, on simulated time.
     let mut core = LoopLaw::default();
-    let mut watchdog = Watchdog::new(WatchdogConfig::for_period(period_ns, None));
+    let mut watchdog = Watchdog::new(WatchdogConfig::for_period(
+        period_ns,
+        scenario.stale_after_s.map(s_to_ns),
+    ));
     // Frames filmed and not yet delivered (latency), in delivery order.
     let mut in_flight: VecDeque<(u64, MocapFrame)> = VecDeque::new();
     let mut last_delivery_ns = 0u64;

@@ -70,10 +70,7 @@ fn the_grid_reproduces_the_papers_deadlock_findings() {
                 .iter()
                 .filter(|e| e.robot_bias == rb && e.human == h && e.beta_deg == beta)
                 .collect();
-            let adapted = sel
-                .iter()
-                .filter(|e| e.metrics.side == side_of(h))
-                .count();
+            let adapted = sel.iter().filter(|e| e.metrics.side == side_of(h)).count();
             assert!(
                 adapted * 10 >= sel.len() * 9,
                 "{}{} beta {beta}: {adapted} of {}",

@@ -10,6 +10,7 @@
 //! | `collision_radius_m` | a robot-human distance below this is a collision [0.4] |
 //! | `pass_radius_m` | a human counts as passed only if it came this close [3.0] |
 //! | `stop_at_goal` | end the trial at the tick the robot arrives [true] |
+//! | `stale_after_s` | the loop's watchdog: no fresh frame this long is a failsafe, as `[loop] stale_after_s` [0.05, never below 3 periods] |
 //! | `[robot]` | `start = [x, y]`, `heading_deg`, `goal = [x, y]`, `name` ["jackal"], and the platform's limits `v_max` [2.0], `omega_max` [4.0], `accel_max` [20], `angular_accel_max` [25] |
 //! | `[nav]` | the law's parameters: a preset and overrides ([`onav_nav::params`]) |
 //! | `[mocap]` | the virtual Vicon: `rate_hz` [100], `noise_m` (position std dev) [0.0005], `heading_noise_deg` [0], `seed` [1]; a tracked hat's gait sway `sway_heading_deg` [0], `sway_position_m` [0], `step_hz` [1.9]; occlusions `dropout_per_s` [0], `dropout_frames` [5], `dropout_robot` [false]; latency `latency_s` [0], `latency_jitter_s` [0] (see [`MocapConfig`]) |
@@ -67,6 +68,9 @@ pub struct Scenario {
     /// End the trial at the tick the robot arrives at its goal.
     #[serde(default = "default_true")]
     pub stop_at_goal: bool,
+    /// The watchdog's timeout, s (the loop's default when unset).
+    #[serde(default)]
+    pub stale_after_s: Option<f64>,
     /// The robot.
     pub robot: RobotConfig,
     /// The law's parameters.
@@ -475,6 +479,13 @@ impl Scenario {
             "collision_radius_m",
             format!("{} is not >= 0", self.collision_radius_m),
         )?;
+        if let Some(v) = self.stale_after_s {
+            check(
+                v.is_finite() && v > 0.0,
+                "stale_after_s",
+                format!("{v} is not > 0"),
+            )?;
+        }
         check(
             self.pass_radius_m.is_finite() && self.pass_radius_m > 0.0,
             "pass_radius_m",
