@@ -86,6 +86,53 @@ fn runs(points: impl Iterator<Item = (f64, f64)>, max_jump: f64) -> Vec<Vec<(f64
     out
 }
 
+/// A five-pointed star of outer radius `r` (data units) at `c`: the paper's goal marker.
+fn star(c: (f64, f64), r: f64) -> Vec<(f64, f64)> {
+    (0..10)
+        .map(|k| {
+            let a = core::f64::consts::FRAC_PI_2 + k as f64 * core::f64::consts::PI / 5.0;
+            let rr = if k % 2 == 0 { r } else { 0.4 * r };
+            (c.0 + rr * a.cos(), c.1 + rr * a.sin())
+        })
+        .collect()
+}
+
+/// An arrowhead of length `len` (data units) at `tip`, pointing along `dir` (equal-aspect axes).
+fn arrowhead(tip: (f64, f64), dir: (f64, f64), len: f64) -> Option<Vec<(f64, f64)>> {
+    let n = (dir.0 * dir.0 + dir.1 * dir.1).sqrt();
+    if n < 1e-9 {
+        return None;
+    }
+    let (ux, uy) = (dir.0 / n, dir.1 / n);
+    let back = (tip.0 - ux * len, tip.1 - uy * len);
+    let w = 0.45 * len;
+    Some(vec![
+        tip,
+        (back.0 - uy * w, back.1 + ux * w),
+        (back.0 + uy * w, back.1 - ux * w),
+    ])
+}
+
+/// Arrowheads along a path every `every` points, pointing the way it goes.
+fn arrows_along(points: &[(f64, f64)], every: usize, len: f64) -> Vec<Vec<(f64, f64)>> {
+    let mut out = Vec::new();
+    let mut i = every / 2;
+    while i + 1 < points.len() && i >= 1 {
+        let (a, b) = (points[i - 1], points[i + 1]);
+        if let Some(head) = arrowhead(points[i], (b.0 - a.0, b.1 - a.1), len) {
+            out.push(head);
+        }
+        i += every.max(1);
+    }
+    out
+}
+
+/// The symlog transform of a non-negative quantity, log10(1 + v): linear near 0, logarithmic
+/// from about 1, so zero, the critical u* and the thousands all show.
+fn symlog(v: f64) -> f64 {
+    (1.0 + v.max(0.0)).log10()
+}
+
 /// Equal-aspect bounds around a set of points, fitted to a `w` x `h` pixel area.
 fn square_bounds(
     points: impl Iterator<Item = (f64, f64)>,
