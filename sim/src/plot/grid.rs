@@ -182,7 +182,7 @@ pub fn path_length_plot(run: &GridRun, path: &Path) -> Result<(), PlotError> {
         .x_label_area_size(50)
         .y_label_area_size(70)
         .caption(
-            "path length increase, β = π/4 over π/6 (bars: least to most over the seeds, paired; hidden by the dot where they agree)",
+            "path length increase, β = π/4 over π/6 (bars: range over the seeds, paired)",
             (FONT, 22),
         )
         .build_cartesian_2d(-1i32..9i32, bottom..top)
@@ -274,7 +274,7 @@ pub fn min_distance_plot(run: &GridRun, path: &Path) -> Result<(), PlotError> {
         .x_label_area_size(50)
         .y_label_area_size(70)
         .caption(
-            "mean minimum robot-human distance (bars: least to most over the seeds; hidden by the dot where they agree)",
+            "mean minimum robot-human distance (bars: range over the seeds)",
             (FONT, 22),
         )
         .build_cartesian_2d(-1f64..9f64, 0.0..top)
