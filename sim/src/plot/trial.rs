@@ -307,7 +307,7 @@ pub fn trial_plot(result: &TrialResult, path: &Path) -> Result<(), PlotError> {
         "u* = d/alpha = {u_star:.3}: above it, deadlock is unstable"
     ))
     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GREY.stroke_width(2)));
-    for (j, run) in runs(rows.iter().map(|r| (r.t, symlog(r.u))), 0.5)
+    for (j, run) in runs(rows.iter().map(|r| (r.t, symlog(r.u))), 0.1)
         .into_iter()
         .enumerate()
     {
