@@ -222,22 +222,39 @@ fn linear_program3(lines: &[Line], begin: usize, radius: f64, result: &mut Vecto
     }
 }
 
-/// The ORCA velocity of an agent: nearest `preferred` within `max_speed` that avoids every
-/// neighbour for `time_horizon`.
+/// How an agent avoids: its speed limit, the time horizon and the step that resolves an overlap.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Avoidance {
+    /// The most speed, m/s.
+    pub max_speed: f64,
+    /// How far ahead collisions count, s.
+    pub time_horizon: f64,
+    /// The step an overlap is resolved within, s.
+    pub time_step: f64,
+}
+
+/// The ORCA velocity of agent `me` (its `responsibility` unused): nearest `preferred` within the
+/// speed limit that avoids every neighbour for the time horizon.
 pub fn avoiding_velocity(
-    position: Vector2<f64>,
-    velocity: Vector2<f64>,
-    radius: f64,
+    me: &Neighbour,
     neighbours: &[Neighbour],
     preferred: Vector2<f64>,
-    max_speed: f64,
-    time_horizon: f64,
-    time_step: f64,
+    how: &Avoidance,
 ) -> Vector2<f64> {
     let lines: Vec<Line> = neighbours
         .iter()
-        .map(|n| orca_line(position, velocity, radius, n, time_horizon, time_step))
+        .map(|n| {
+            orca_line(
+                me.position,
+                me.velocity,
+                me.radius,
+                n,
+                how.time_horizon,
+                how.time_step,
+            )
+        })
         .collect();
+    let max_speed = how.max_speed;
     let mut result = Vector2::zeros();
     let failed = linear_program2(&lines, max_speed, preferred, false, &mut result);
     if failed < lines.len() {
@@ -254,18 +271,26 @@ mod tests {
         Vector2::new(x, y)
     }
 
+    fn me(position: Vector2<f64>, velocity: Vector2<f64>) -> Neighbour {
+        Neighbour {
+            position,
+            velocity,
+            radius: 0.3,
+            responsibility: 0.5,
+        }
+    }
+
+    fn how(max_speed: f64) -> Avoidance {
+        Avoidance {
+            max_speed,
+            time_horizon: 2.0,
+            time_step: 0.01,
+        }
+    }
+
     #[test]
     fn with_no_one_near_the_preferred_velocity_is_kept() {
-        let got = avoiding_velocity(
-            v(0.0, 0.0),
-            v(1.0, 0.0),
-            0.3,
-            &[],
-            v(1.0, 0.0),
-            1.3,
-            2.0,
-            0.01,
-        );
+        let got = avoiding_velocity(&me(v(0.0, 0.0), v(1.0, 0.0)), &[], v(1.0, 0.0), &how(1.3));
         assert_eq!(got, v(1.0, 0.0));
     }
 
@@ -279,14 +304,10 @@ mod tests {
             responsibility: 1.0,
         };
         let got = avoiding_velocity(
-            v(0.0, 0.0),
-            v(1.0, 0.0),
-            0.3,
+            &me(v(0.0, 0.0), v(1.0, 0.0)),
             &[other],
             v(1.0, 0.0),
-            1.3,
-            2.0,
-            0.01,
+            &how(1.3),
         );
         assert!(got.y.abs() > 0.1, "{got:?}");
         assert!(got.norm() <= 1.3 + 1e-9);
@@ -307,24 +328,16 @@ mod tests {
             responsibility: 0.5,
         };
         let a = avoiding_velocity(
-            v(0.0, 0.0),
-            v(0.0, 0.0),
-            0.3,
+            &me(v(0.0, 0.0), v(0.0, 0.0)),
             &[other],
             v(0.0, 0.0),
-            1.0,
-            2.0,
-            0.01,
+            &how(1.0),
         );
         let b = avoiding_velocity(
-            v(0.0, 0.0),
-            v(0.0, 0.0),
-            0.3,
+            &me(v(0.0, 0.0), v(0.0, 0.0)),
             &[other],
             v(0.0, 0.0),
-            1.0,
-            2.0,
-            0.01,
+            &how(1.0),
         );
         assert_eq!(a, b);
         assert!(a.x < 0.0, "moves away: {a:?}");

@@ -23,7 +23,7 @@
 //!
 //! Every reactive human stops within [`ARRIVE_M`] of its goal.
 
-use crate::orca::{avoiding_velocity, Neighbour};
+use crate::orca::{avoiding_velocity, Avoidance, Neighbour};
 use crate::scenario::{Behaviour, HumanConfig, DEFAULT_CLEARANCE_M};
 use nalgebra::Vector2;
 
@@ -182,16 +182,18 @@ impl ReactiveHuman {
                     })
                     .collect();
                 let preferred = e * self.speed.min(dist / ORCA_HORIZON_S.min(1.0));
-                avoiding_velocity(
-                    self.position,
-                    self.velocity,
-                    HUMAN_RADIUS_M,
-                    &neighbours,
-                    preferred,
-                    self.speed,
-                    ORCA_HORIZON_S,
-                    h,
-                )
+                let me = Neighbour {
+                    position: self.position,
+                    velocity: self.velocity,
+                    radius: HUMAN_RADIUS_M,
+                    responsibility: 0.5,
+                };
+                let how = Avoidance {
+                    max_speed: self.speed,
+                    time_horizon: ORCA_HORIZON_S,
+                    time_step: h,
+                };
+                avoiding_velocity(&me, &neighbours, preferred, &how)
             }
         };
         if self.velocity.norm() > 0.05 {
