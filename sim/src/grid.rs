@@ -224,6 +224,8 @@ pub struct GridEntry {
     pub params: NavParams,
     /// The trial's metrics.
     pub metrics: Metrics,
+    /// How the human bore when prompted.
+    pub human_model: HumanModel,
 }
 
 /// The paths of one trial, thinned for plotting.
@@ -354,6 +356,7 @@ pub fn run_grid(
                             scenario: r.scenario.clone(),
                             params: r.params,
                             metrics: r.metrics.clone(),
+                            human_model: spec.human,
                         };
                         (entry, paths_of(&r))
                     });

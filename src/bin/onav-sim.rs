@@ -207,6 +207,7 @@ fn main() -> Result<()> {
             plot::grid_plot(&run, &out.join("grid.png"))?;
             plot::path_length_plot(&run, &out.join("path_length.png"))?;
             plot::min_distance_plot(&run, &out.join("min_distance.png"))?;
+            println!("human model: {}", spec.human.describe());
             print!("{}", format_table(&grid_stats(&run.entries)));
             println!(
                 "{} trials in {:.2} s on {} threads (plots {:.2} s more) -> {}",
