@@ -1,4 +1,4 @@
-//! `onav-sim` as a user runs it: the grid and bifurcation commands write their tables and plots,
+//! `onav-sim` as a user runs it: the grid, sweep and bifurcation commands write their tables and plots,
 //! and a bad scenario is refused with the field named and a failure code.
 
 use std::path::Path;
@@ -56,6 +56,62 @@ fn the_grid_command_writes_its_summary_and_plots() {
             "{png}"
         );
     }
+}
+
+#[test]
+fn the_sweep_command_writes_its_table_and_heat_map() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = Command::new(env!("CARGO_BIN_EXE_onav-sim"))
+        .args([
+            "sweep",
+            "--config",
+            "LR",
+            "--bear-deg",
+            "5:15:10",
+            "--onset-s",
+            "0:0.6:0.6",
+            "--beta-deg",
+            "45",
+            "--trials",
+            "1",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.path().join("sweep.csv")).expect("csv");
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 1 + 4, "{csv}");
+    // 15 degrees from the first step: the robot adapts to the human; 5 degrees: it keeps its bias.
+    assert!(
+        rows.iter()
+            .any(|r| r.starts_with("LR,45,15,0,1,1,0,0,0,adapt")),
+        "{csv}"
+    );
+    assert!(
+        rows.iter()
+            .any(|r| r.starts_with("LR,45,5,0,1,0,1,0,0,keep")),
+        "{csv}"
+    );
+    let md = std::fs::read_to_string(dir.path().join("sweep.md")).expect("md");
+    assert!(md.contains("beta 45°, onset 0 s: from 15°"), "{md}");
+    assert!(
+        dir.path().join("sweep.png").metadata().expect("png").len() > 10_000,
+        "sweep.png"
+    );
+    // A bad range is refused by name.
+    let bad = Command::new(env!("CARGO_BIN_EXE_onav-sim"))
+        .args(["sweep", "--bear-deg", "30:5:1", "--out"])
+        .arg(dir.path().join("bad"))
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--bear-deg"));
 }
 
 #[test]
