@@ -256,19 +256,26 @@ pub fn run_trial_observed(
 
     for n in 0..=ticks {
         let t_ns = n * period_ns;
+        let mut fresh = false;
         while vicon.next_frame_ns() <= t_ns {
             let filmed_ns = vicon.next_frame_ns();
             world.advance_to(filmed_ns);
-            let mut frame = vicon.capture(&world);
             // Delivered in the order filmed, never before the one before it.
             let delivery_ns = (filmed_ns + vicon.delay_ns()).max(last_delivery_ns);
             last_delivery_ns = delivery_ns;
-            frame.publish_time_ns = delivery_ns;
-            in_flight.push_back((delivery_ns, frame));
+            if delivery_ns <= t_ns && in_flight.is_empty() {
+                // Already there (no latency): it is the newest delivered frame.
+                fresh_frame = vicon.capture(&world);
+                fresh_frame.publish_time_ns = delivery_ns;
+                fresh = true;
+            } else {
+                let mut frame = vicon.capture(&world);
+                frame.publish_time_ns = delivery_ns;
+                in_flight.push_back((delivery_ns, frame));
+            }
         }
         world.advance_to(t_ns);
         // What the loop's `latest_into` would give now: the newest frame delivered since the last tick.
-        let mut fresh = false;
         while in_flight.front().is_some_and(|(d, _)| *d <= t_ns) {
             if let Some((_, frame)) = in_flight.pop_front() {
                 fresh_frame = frame;
