@@ -19,7 +19,7 @@ use onav_nav::law::RobotPose;
 use onav_nav::observe::{ObserveError, Observer, NO_HUMANS};
 use onav_nav::params::NavParams;
 use onav_nav::tick::{HeldInput, LawTick, LoopLaw};
-use onav_nav::watchdog::{FrameCheck, Health, Watchdog, WatchdogConfig};
+use onav_nav::watchdog::{FrameCheck, Health, NewFrame, Watchdog, WatchdogConfig};
 use onav_world::metrics::{HumanPass, Metrics, MetricsRecorder, TickSample};
 use onav_world::scenario::{Scenario, ScenarioError};
 use onav_world::vicon::{ns_to_s, s_to_ns, VirtualVicon, World, WorldError};
@@ -292,7 +292,10 @@ pub fn run_trial_observed(
                 FrameCheck::RobotNotTracked
             }
         });
-        watchdog.update(t_ns, check);
+        // Lockstep frames carry no receive stamp (0): the watchdog judges them on arrival, at
+        // their delivery after the mocap latency, as the live loop does an unstamped frame.
+        let new = check.map(|check| NewFrame::new(check, fresh_frame.receive_time_ns));
+        watchdog.update(t_ns, new);
         let health = watchdog.health();
         let input = held.map(|(robot, k, frame_number, seq)| HeldInput {
             robot,
