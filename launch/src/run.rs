@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 use onav_proc::WaitError;
 
 use crate::config::{ConfigError, StackConfig};
-use crate::plan::{plan, PlanError, PlanOptions, STOP_ORDER};
+use crate::plan::{ends_trial, plan, PlanError, PlanOptions, STOP_ORDER};
 use crate::supervise::{bin_dir, check, spawn, start, wait_ready, CheckError, Running};
 
 /// How often the supervisor looks whether a process exited.
@@ -139,6 +139,11 @@ pub enum Event<'a> {
     },
     /// The loop exited 0: the trial is over.
     TrialOver,
+    /// The mocap source (replay) reached the end of what it plays: the trial is over.
+    SourceEnded {
+        /// The process.
+        name: &'a str,
+    },
     /// A restartable process died and is started again.
     Restarting {
         /// The process.
@@ -218,6 +223,7 @@ impl fmt::Display for Event<'_> {
             Event::Checked { names } => write!(f, "tables checked: {}", names.join(", ")),
             Event::Ready { name, pid } => write!(f, "{name} ready (pid {pid})"),
             Event::TrialOver => write!(f, "the loop ended the trial"),
+            Event::SourceEnded { name } => write!(f, "{name} played its file to the end"),
             Event::Restarting { name, status } => {
                 write!(f, "{name} died ({status}): restarting it")
             }
@@ -486,6 +492,9 @@ fn supervise(
                 } else {
                     return Some(format!("the loop died: {status}"));
                 }
+            } else if status.success() && ends_trial(r.spec.name) {
+                report(Event::SourceEnded { name: r.spec.name });
+                trial_over = true;
             } else if r.spec.restartable {
                 report(Event::Restarting {
                     name: r.spec.name,
@@ -609,7 +618,7 @@ pub fn stop_in_order(
         }
     }
     for (name, code) in codes {
-        if code != Some(0) && name != "sim" && name != "ingest" && name != "replay" {
+        if code != Some(0) && !matches!(name, "sim" | "ingest" | "replay") {
             report(Event::Exited { name, code });
         }
     }

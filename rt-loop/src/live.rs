@@ -58,7 +58,7 @@ use onav_nav::law::{Human, RobotPose};
 use onav_nav::observe::{ObserveError, Observer, NO_HUMANS};
 use onav_nav::params::{NavConfig, NavParams, ParamError};
 use onav_nav::tick::{HeldInput, LoopLaw};
-use onav_nav::watchdog::{FrameCheck, Health, Transition, Watchdog, WatchdogConfig};
+use onav_nav::watchdog::{FrameCheck, Health, NewFrame, Transition, Watchdog, WatchdogConfig};
 use onav_rt::sched::{sleep_until_ns, PeriodicTimer, RtSettings, RtSettingsError, TimerError};
 
 #[cfg(feature = "fault-injection")]
@@ -492,7 +492,11 @@ impl<S: Service> LiveLoop<S> {
             }
         };
         let input_received_ns = monotonic_ns();
-        let frame = fresh.then_some(&self.frame);
+        // A new frame received more than stale_after ago is not fresh: judged (and held) as no
+        // frame at all (docs/loop.md, the watchdog).
+        let received_ns = self.frame.receive_time_ns;
+        let young = self.watchdog.is_young(input_received_ns, received_ns);
+        let frame = (fresh && young).then_some(&self.frame);
         let check = frame.map(
             |frame| match self.observer.observe(frame, &mut self.humans) {
                 Ok((robot, humans)) => {
@@ -511,7 +515,8 @@ impl<S: Service> LiveLoop<S> {
                 }
             },
         );
-        let transition = self.watchdog.update(input_received_ns, check);
+        let new = check.map(|check| NewFrame::new(check, received_ns));
+        let transition = self.watchdog.update(input_received_ns, new);
         if !self.core.arrived {
             match transition {
                 Transition::Started => self.event(TrialEventKind::Start, "first valid frame"),
