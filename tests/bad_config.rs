@@ -485,6 +485,16 @@ fn every_bounded_field_of_the_stack_file_is_refused_by_the_launcher_by_name() {
             "command_timeout_s",
         ),
         case(
+            "replay rate bound",
+            format!("name = \"t\"\n{lp}[replay]\nfile = \"t.mcap\"\nrate_hz = 0.0\n"),
+            "rate_hz",
+        ),
+        case(
+            "replay file absent",
+            format!("name = \"t\"\n{lp}[replay]\nfile = \"/nonexistent/trial.mcap\"\n"),
+            "/nonexistent/trial.mcap",
+        ),
+        case(
             "duration negative",
             format!("name = \"t\"\n{lp}{ingest}"),
             "--duration",
