@@ -21,11 +21,19 @@
 //! | `onav/control/timing` | [`TickTiming`] | 256 | 1 | 4 | 16 |
 //! | `onav/trial/events` | [`TrialEvent`] | 64 | 16 | 16 | 16 |
 //!
-//! **Receiving.** [`Subscriber::try_recv`] and [`Subscriber::latest`] return the payload by
-//! value; [`Subscriber::try_recv_into`] and [`Subscriber::latest_into`] copy it straight from
-//! shared memory into the caller's storage, the one copy a 3 KiB [`MocapFrame`] then costs
-//! (the loop's newest-frame read, the logger's drain). `latest` reads every older sample's seq
-//! in place (gap counting) and copies out only the newest.
+//! **Zero copy.** [`Publisher::loan`] lends a sample in shared memory that the publisher writes
+//! in place (ingest parses each datagram straight into it) and [`Loan::send`]s; a subscriber's
+//! [`Subscriber::latest_ref`] and [`Subscriber::try_recv_ref`] lend the received sample in place
+//! ([`Received`]), so a 3 KiB [`MocapFrame`] goes from ingest's parser to the loop's law and the
+//! logger's encoder with no copy. A sample is visible to readers only once sent and the
+//! publisher cannot write it after, so a reader never sees a torn sample; seq and the publish
+//! stamp are set by the bus at send, and gap accounting is the same as for every receive.
+//!
+//! **Receiving by value.** [`Subscriber::try_recv`] and [`Subscriber::latest`] return the
+//! payload by value; [`Subscriber::try_recv_into`] and [`Subscriber::latest_into`] copy it
+//! straight from shared memory into the caller's storage. `latest` reads every older sample's
+//! seq in place (gap counting) and copies out only the newest. [`Publisher::publish`] copies
+//! the caller's value into a sample (small payloads: commands, events).
 //!
 //! **Connecting.** A subscriber connects to a publisher that appeared since its last look on its
 //! next receive ([`Subscriber::try_recv`], [`Subscriber::latest`] and their `_into` forms),
@@ -301,6 +309,14 @@ pub enum BusError {
     /// Sending a sample failed.
     #[error("cannot send on {service}: {detail}")]
     Send {
+        /// The service.
+        service: &'static str,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// No sample could be loaned (the publisher's loans are used up).
+    #[error("cannot loan a sample on {service}: {detail}")]
+    Loan {
         /// The service.
         service: &'static str,
         /// iceoryx2's reason.
@@ -697,6 +713,46 @@ impl<T: Payload, S: Service> Publisher<T, S> {
         Ok(seq)
     }
 
+    /// Lends a sample in shared memory to write in place: the zero-copy publish. The sample
+    /// starts as `T::default()` (a reused chunk never shows a reader an older sample's bytes);
+    /// write it through the guard, then [`Loan::send`] sets seq and the publish stamp, sends and
+    /// notifies as [`Publisher::publish`] does. A loan dropped unsent goes back to the pool,
+    /// never seen by a subscriber, so a reader never sees a half-written (torn) sample: it sees
+    /// a sample only once it is sent, and the publisher cannot touch it after.
+    ///
+    /// ```
+    /// # use onav_bus::ipc::Bus;
+    /// # let prefix = onav_bus::prefix::OwnedPrefix::unique("loandoc");
+    /// # let bus = Bus::open_local("doc", prefix.as_str())?;
+    /// let mut publisher = bus.mocap_publisher()?;
+    /// let mut subscriber = bus.mocap_subscriber()?;
+    /// let mut loan = publisher.loan()?;
+    /// loan.frame_number = 7;
+    /// let written: *const onav_bus::MocapFrame = &*loan;
+    /// assert_eq!(loan.send()?, 0);
+    /// let frame = subscriber.latest_ref()?.expect("sent");
+    /// // The subscriber reads the very bytes the publisher wrote: no copy in between.
+    /// assert_eq!((frame.frame_number, &*frame as *const _), (7, written));
+    /// # Ok::<(), onav_bus::ipc::BusError>(())
+    /// ```
+    pub fn loan(&mut self) -> Result<Loan<'_, T, S>, BusError>
+    where
+        T: Default,
+    {
+        let sample = self
+            .port
+            .loan_uninit()
+            .map_err(|e| BusError::Loan {
+                service: T::SERVICE,
+                detail: e.to_string(),
+            })?
+            .write_payload(T::default());
+        Ok(Loan {
+            sample,
+            publisher: self,
+        })
+    }
+
     /// The seq the next publish will carry (= samples published so far).
     pub fn next_seq(&self) -> u64 {
         self.next_seq
@@ -721,6 +777,78 @@ impl<T: Payload, S: Service> Publisher<T, S> {
     /// The service this publisher sends on.
     pub fn service(&self) -> &'static str {
         T::SERVICE
+    }
+}
+
+/// A sample lent by [`Publisher::loan`]: the payload in shared memory, written in place
+/// through `DerefMut`, then [`Loan::send`]. Dropped unsent, it goes back to the pool unseen.
+pub struct Loan<'p, T: Payload, S: Service = IpcService> {
+    sample: iceoryx2::sample_mut::SampleMut<S, T, ()>,
+    publisher: &'p mut Publisher<T, S>,
+}
+
+impl<T: Payload, S: Service> Debug for Loan<'_, T, S> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Loan")
+            .field("service", &T::SERVICE)
+            .field("next_seq", &self.publisher.next_seq)
+            .finish()
+    }
+}
+
+impl<T: Payload, S: Service> core::ops::Deref for Loan<'_, T, S> {
+    type Target = T;
+    #[inline]
+    fn deref(&self) -> &T {
+        self.sample.payload()
+    }
+}
+
+impl<T: Payload, S: Service> core::ops::DerefMut for Loan<'_, T, S> {
+    #[inline]
+    fn deref_mut(&mut self) -> &mut T {
+        self.sample.payload_mut()
+    }
+}
+
+impl<T: Payload, S: Service> Loan<'_, T, S> {
+    /// Sets seq (per publisher, from 0, no gaps) and the publish stamp (CLOCK_MONOTONIC now)
+    /// in place, sends the sample (never blocks: safe overflow), then notifies the service's
+    /// event; returns the seq. As [`Publisher::publish`], without the copy.
+    #[inline]
+    pub fn send(mut self) -> Result<u64, BusError> {
+        let seq = self.publisher.next_seq;
+        let payload = self.sample.payload_mut();
+        payload.set_seq(seq);
+        payload.set_stamp_ns(monotonic_ns());
+        self.sample.send().map_err(|e| BusError::Send {
+            service: T::SERVICE,
+            detail: e.to_string(),
+        })?;
+        self.publisher.next_seq += 1;
+        if self.publisher.notifier.notify().is_err() {
+            self.publisher.notify_failures += 1;
+        }
+        Ok(seq)
+    }
+}
+
+/// A received sample, still in shared memory, read in place through `Deref` (no copy); the
+/// sample goes back to its publisher's pool when this is dropped. Hold it no longer than
+/// needed: a subscriber may borrow at most two samples at once.
+pub struct Received<T: Payload, S: Service = IpcService>(ReceivedSample<S, T>);
+
+impl<T: Payload, S: Service> Debug for Received<T, S> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_tuple("Received").field(self.0.payload()).finish()
+    }
+}
+
+impl<T: Payload, S: Service> core::ops::Deref for Received<T, S> {
+    type Target = T;
+    #[inline]
+    fn deref(&self) -> &T {
+        self.0.payload()
     }
 }
 
@@ -794,6 +922,21 @@ impl<T: Payload, S: Service> Subscriber<T, S> {
             }
             None => Ok(false),
         }
+    }
+
+    /// Like [`Subscriber::try_recv`], but lends the sample in place instead of copying it out
+    /// (the logger's drain): seq gaps are counted as for every receive.
+    #[inline]
+    pub fn try_recv_ref(&mut self) -> Result<Option<Received<T, S>>, BusError> {
+        Ok(self.receive_sample()?.map(Received))
+    }
+
+    /// Like [`Subscriber::latest`], but lends the newest pending sample in place instead of
+    /// copying it out (the loop's newest-frame read): every older sample is counted (seq gaps
+    /// included) and released; `None` when nothing was pending.
+    #[inline]
+    pub fn latest_ref(&mut self) -> Result<Option<Received<T, S>>, BusError> {
+        Ok(self.newest_sample()?.map(Received))
     }
 
     /// Drains every pending sample and returns the newest (`None` when nothing was pending).

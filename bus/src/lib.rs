@@ -21,7 +21,8 @@ pub mod payload;
 pub mod prefix;
 
 pub use ipc::{
-    Bus, BusError, IpcService, LocalService, Payload, Publisher, Subscriber, PREFIX_ENV,
+    Bus, BusError, IpcService, Loan, LocalService, Payload, Publisher, Received, Subscriber,
+    PREFIX_ENV,
 };
 pub use onav_rt::clock;
 pub use onav_rt::monotonic_ns;

@@ -87,6 +87,9 @@ pub struct IngestStats {
     pub publish_errors: u64,
     /// Socket reads that failed (other than timeouts).
     pub receive_errors: u64,
+    /// Datagrams the kernel dropped before ingest could read them (the socket's receive buffer
+    /// full): the kernel's count, read at the end (`crate::socket::socket_drops`).
+    pub socket_drops: u64,
 }
 
 impl IngestStats {
@@ -102,7 +105,7 @@ impl fmt::Display for IngestStats {
             f,
             "datagrams={} frames_published={} malformed={} repeated={} reordered={} gaps={} \
              missed_frames={} source_restarts={} rejected_source={} unconfigured_ignored={} \
-             bad_poses={} publish_errors={} receive_errors={}",
+             bad_poses={} publish_errors={} receive_errors={} socket_drops={}",
             self.datagrams,
             self.frames_published,
             self.malformed,
@@ -115,7 +118,8 @@ impl fmt::Display for IngestStats {
             self.unconfigured_ignored,
             self.bad_poses,
             self.publish_errors,
-            self.receive_errors
+            self.receive_errors,
+            self.socket_drops
         )
     }
 }
@@ -496,6 +500,11 @@ impl Ingest {
     /// Counts a frame the bus refused.
     pub fn note_publish_error(&mut self) {
         self.stats.publish_errors += 1;
+    }
+
+    /// Records the kernel's count of datagrams dropped on the socket.
+    pub fn note_socket_drops(&mut self, drops: u64) {
+        self.stats.socket_drops = drops;
     }
 
     /// Counts a failed socket read.

@@ -12,6 +12,8 @@
 //! | `position_limit_m` | float | `1000` | a body with a coordinate beyond this (m, at most 1 km) has an unusable pose: flagged not tracked, counted, the rest of the frame kept |
 //! | `source_kind` | `"vicon-udp"` or `"vrpn"` | `"vicon-udp"` | which mocap source `onav-ingest` runs |
 //! | `vrpn` | table | none | the VRPN client (required when `source_kind = "vrpn"`), below |
+//! | `rcvbuf_bytes` | integer | kernel default | the UDP socket's receive buffer (`SO_RCVBUF`, at most 1 GiB); what the kernel granted is logged at start (see `onav_ingest::socket`) |
+//! | `rt` | table | none | `[ingest.rt]`: `fifo_priority` (1..=99), `cpu`, `mlockall`, as the loop's `[rt]`; each reported at start as taken or refused |
 //!
 //! With `source_kind = "vrpn"` the UDP keys (`bind`, `port`, `source`, `buffer_size`,
 //! `pass_unconfigured`) are not used; `bodies` still names the bodies and fixes their ids, and
@@ -61,10 +63,14 @@ use std::net::{IpAddr, Ipv4Addr};
 use std::path::Path;
 use std::time::Duration;
 
+use onav_rt::sched::RtSettings;
 use serde::Deserialize;
 
 use onav_wire::vrpn_client::{ClientSettings, TrackerSensor};
 use onav_wire::{vicon, vrpn};
+
+/// Largest `rcvbuf_bytes` accepted (1 GiB; the kernel's own limit is `INT_MAX / 2`).
+pub const MAX_RCVBUF_BYTES: usize = 1 << 30;
 
 /// The settings of `onav-ingest`.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -99,6 +105,14 @@ pub struct IngestConfig {
     /// The VRPN client's settings (required for [`SourceKind::Vrpn`]).
     #[serde(default)]
     pub vrpn: Option<VrpnConfig>,
+    /// The UDP socket's receive buffer, bytes (`SO_RCVBUF`, see `crate::socket`); unset: the
+    /// kernel's default (`net.core.rmem_default`).
+    #[serde(default)]
+    pub rcvbuf_bytes: Option<usize>,
+    /// Real-time settings of the ingest thread (`[ingest.rt]`: SCHED_FIFO priority, CPU,
+    /// mlockall), as the loop's `[rt]`; reported at start as taken or refused.
+    #[serde(default)]
+    pub rt: RtSettings,
 }
 
 /// The mocap source `onav-ingest` runs.
@@ -493,6 +507,8 @@ impl IngestConfig {
             position_limit_m: default_position_limit_m(),
             source_kind: SourceKind::ViconUdp,
             vrpn: None,
+            rcvbuf_bytes: None,
+            rt: RtSettings::default(),
         }
     }
 
@@ -565,6 +581,17 @@ impl IngestConfig {
         if self.bodies.is_empty() {
             return Err(invalid("bodies", "at least one body is needed"));
         }
+        if let Some(bytes) = self.rcvbuf_bytes {
+            if bytes == 0 || bytes > MAX_RCVBUF_BYTES {
+                return Err(invalid(
+                    "rcvbuf_bytes",
+                    format!("must be within 1..={MAX_RCVBUF_BYTES}, got {bytes}"),
+                ));
+            }
+        }
+        self.rt
+            .validate()
+            .map_err(|e| invalid("rt", e.to_string()))?;
         if self.bodies.len() > vicon::MAX_OBJECTS {
             return Err(invalid(
                 "bodies",

@@ -29,4 +29,5 @@ pub mod assemble;
 pub mod config;
 pub mod run;
 pub mod silence;
+pub mod socket;
 pub mod vrpn_client;

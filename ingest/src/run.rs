@@ -2,12 +2,14 @@
 //!
 //! One `std::net::UdpSocket` bound to `bind:port` with a read timeout of
 //! [`RECEIVE_TIMEOUT`] (so the loop sees a shutdown request within that), one
-//! receive buffer of `buffer_size + 1` bytes allocated at start and reused, one
-//! [`MocapFrame`] reused; per datagram: CLOCK_MONOTONIC right after the read
-//! ([`onav_bus::monotonic_ns`], the frame's `receive_time_ns`), then
-//! [`Ingest::handle`], then [`Publisher::publish`] (which sets `seq` and
-//! `publish_time_ns`). Nothing on that path allocates or blocks on a slower
-//! consumer. The first drop of each kind is a warning, later ones are at debug
+//! receive buffer of `buffer_size + 1` bytes allocated at start and reused (its kernel side,
+//! `rcvbuf_bytes` and the kernel's drop count, in [`crate::socket`]); per datagram:
+//! CLOCK_MONOTONIC right after the read ([`onav_bus::monotonic_ns`], the frame's
+//! `receive_time_ns`), then [`ingest_datagram`]: a sample loaned from the bus, the datagram
+//! parsed and assembled straight into it ([`Ingest::handle`]), sent
+//! ([`onav_bus::ipc::Loan::send`] sets `seq` and `publish_time_ns`): the frame is written
+//! once, in shared memory, and never copied. Nothing on that path allocates or blocks on a
+//! slower consumer. The first drop of each kind is a warning, later ones are at debug
 //! level; so is the first unusable pose of each body (flagged not tracked, the rest
 //! of the frame kept). The counters are logged at debug level every
 //! `stats_interval_s` and returned at the end, with the unusable poses per body
@@ -24,15 +26,17 @@
 use std::fmt;
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
+use std::os::fd::AsFd;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use onav_bus::ipc::{Bus, BusError, Publisher};
+use onav_bus::ipc::{Bus, BusError, Publisher, Service};
 use onav_bus::{monotonic_ns, MocapFrame, Origin, TrialEvent, TrialEventKind};
 
 use crate::assemble::{Handled, Ingest, IngestStats};
 use crate::config::{ConfigError, IngestConfig};
 use crate::silence::{Report, Silence, REPORT_AFTER};
+use crate::socket::{set_receive_buffer, socket_drops, RcvbufHow};
 
 /// The bus node name of the ingest process.
 pub const NODE_NAME: &str = "onav-ingest";
@@ -156,11 +160,21 @@ pub fn run(
         what: "local_addr",
         source,
     })?;
+    if let Some(bytes) = config.rcvbuf_bytes {
+        let report = set_receive_buffer(socket.as_fd(), bytes);
+        if report.how == RcvbufHow::Refused || report.granted < bytes {
+            tracing::warn!("UDP socket: {report}");
+        } else {
+            tracing::info!("UDP socket: {report}");
+        }
+    }
     let mut publisher = bus.mocap_publisher()?;
     let mut notes = Notes::open(bus)?;
     let mut ingest = Ingest::new(config);
     let mut buf = vec![0u8; ingest.receive_len()];
-    let mut frame = MocapFrame::EMPTY;
+    // Used only when the bus lends no sample (never in a healthy run): the datagram is then
+    // still parsed and counted, its frame not published.
+    let mut unsent = Box::new(MocapFrame::EMPTY);
     let stats_interval = config.stats_interval()?;
     let mut next_stats = Instant::now() + stats_interval;
     let mut warned = Warned::default();
@@ -188,7 +202,14 @@ pub fn run(
             Ok((len, from)) => {
                 consecutive_errors = 0;
                 let receive_time_ns = monotonic_ns();
-                let handled = ingest.handle(&buf[..len], from, receive_time_ns, &mut frame);
+                let (handled, sent) = ingest_datagram(
+                    &mut ingest,
+                    &mut publisher,
+                    &buf[..len],
+                    from,
+                    receive_time_ns,
+                    &mut unsent,
+                );
                 if handled == Handled::Publish {
                     let mut say = |r| report_silence(r, config, &source, &ingest, &mut notes);
                     if let Some(r) = silence.stream_seen(receive_time_ns) {
@@ -201,14 +222,7 @@ pub fn run(
                         }
                     }
                 }
-                on_handled(
-                    handled,
-                    from,
-                    &mut ingest,
-                    &mut publisher,
-                    &mut frame,
-                    &mut warned,
-                );
+                on_handled(handled, sent, from, &mut ingest, &mut warned);
             }
             Err(e)
                 if matches!(
@@ -236,6 +250,11 @@ pub fn run(
             tracing::debug!(stats = %ingest.stats(), "ingest counters");
             next_stats += stats_interval;
         }
+    }
+    // The kernel's own count of datagrams it dropped on this socket (receive buffer full).
+    match socket_drops(socket.as_fd()) {
+        Ok(drops) => ingest.note_socket_drops(drops),
+        Err(e) => tracing::warn!(error = %e, "cannot read the socket's drop count"),
     }
     Ok(Summary {
         stats: *ingest.stats(),
@@ -320,13 +339,55 @@ fn report_silence(
     }
 }
 
-/// Publishes a frame or reports a drop (warning once per kind, then debug).
+/// What became of a frame [`ingest_datagram`] sent.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Sent {
+    /// The frame's seq on the bus.
+    pub seq: u64,
+    /// Where the frame was written: the loaned sample in shared memory that ingest's parser
+    /// filled and subscribers read in place (the zero-copy check compares it with what the
+    /// loop reads).
+    pub written_at: *const MocapFrame,
+}
+
+/// One datagram through ingest's zero-copy path: a sample is loaned from the bus, the datagram
+/// is parsed and assembled straight into it ([`Ingest::handle`]), and it is sent when it makes
+/// a frame ([`onav_bus::ipc::Loan::send`] sets seq and the publish stamp), else handed back
+/// unsent. Returns what the datagram was and, for a frame, the send's outcome: `None` when
+/// nothing was sent (a drop), `Some(Err)` when the bus lent no sample (the datagram is then
+/// handled into `unsent`, counted, not published) or refused the send.
+pub fn ingest_datagram<S: Service>(
+    ingest: &mut Ingest,
+    publisher: &mut Publisher<MocapFrame, S>,
+    bytes: &[u8],
+    from: SocketAddr,
+    receive_time_ns: u64,
+    unsent: &mut MocapFrame,
+) -> (Handled, Option<Result<Sent, BusError>>) {
+    match publisher.loan() {
+        Ok(mut loan) => {
+            let handled = ingest.handle(bytes, from, receive_time_ns, &mut loan);
+            if handled != Handled::Publish {
+                return (handled, None);
+            }
+            let written_at: *const MocapFrame = &*loan;
+            let sent = loan.send().map(|seq| Sent { seq, written_at });
+            (handled, Some(sent))
+        }
+        Err(e) => {
+            let handled = ingest.handle(bytes, from, receive_time_ns, unsent);
+            let sent = (handled == Handled::Publish).then_some(Err(e));
+            (handled, sent)
+        }
+    }
+}
+
+/// Counts a sent frame or reports a drop (warning once per kind, then debug).
 fn on_handled(
     handled: Handled,
+    sent: Option<Result<Sent, BusError>>,
     from: SocketAddr,
     ingest: &mut Ingest,
-    publisher: &mut Publisher<MocapFrame>,
-    frame: &mut MocapFrame,
     warned: &mut Warned,
 ) {
     fn report(warned_before: &mut bool, text: core::fmt::Arguments<'_>) {
@@ -351,12 +412,13 @@ fn on_handled(
                 );
                 warned.bad_pose |= bit;
             }
-            match publisher.publish(frame) {
-                Ok(_) => ingest.note_published(),
-                Err(e) => {
+            match sent {
+                Some(Ok(_)) => ingest.note_published(),
+                Some(Err(e)) => {
                     ingest.note_publish_error();
                     report(&mut warned.publish, format_args!("publish failed: {e}"));
                 }
+                None => {}
             }
         }
         Handled::RejectedSource(ip) => report(

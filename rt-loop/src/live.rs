@@ -349,9 +349,9 @@ pub struct LiveLoop<S: Service = IpcService> {
     stop_after_arrival_ns: Option<u64>,
     tick: u64,
     frames: Subscriber<MocapFrame, S>,
-    /// The newest frame, copied straight out of shared memory by
-    /// [`Subscriber::latest_into`] (one 3 KiB copy per tick, none through return values).
-    frame: MocapFrame,
+    /// Where the last tick's frame was read: the address of the sample in shared memory that
+    /// [`Subscriber::latest_ref`] lent (0 before any). The frame is read there, never copied.
+    input_addr: usize,
     cmd: Publisher<DriveCommand, S>,
     state: Publisher<NavState, S>,
     timing: Publisher<TickTiming, S>,
@@ -393,7 +393,7 @@ impl<S: Service> LiveLoop<S> {
                 .map(|s| (s * 1e9).round() as u64),
             tick: 0,
             frames: bus.mocap_subscriber()?,
-            frame: MocapFrame::EMPTY,
+            input_addr: 0,
             cmd: bus.cmd_publisher()?,
             state: bus.state_publisher()?,
             timing: bus.timing_publisher()?,
@@ -443,6 +443,13 @@ impl<S: Service> LiveLoop<S> {
         None
     }
 
+    /// The address at which the last tick that took a frame read it: inside the sample in
+    /// shared memory its publisher wrote (0 before any frame). Only for checking that the frame
+    /// was not copied on its way to the law (the copy-count test).
+    pub fn input_addr(&self) -> usize {
+        self.input_addr
+    }
+
     /// The loop period, ns.
     pub fn period_ns(&self) -> u64 {
         self.period_ns
@@ -480,23 +487,27 @@ impl<S: Service> LiveLoop<S> {
         }
         let received = match self.injected(fault::Point::Input) {
             Some(e) => Err(e),
-            None => self.frames.latest_into(&mut self.frame),
+            // The newest frame, lent in place from shared memory: read there, never copied.
+            None => self.frames.latest_ref(),
         };
-        let fresh = match received {
-            Ok(fresh) => fresh,
+        let newest = match received {
+            Ok(newest) => newest,
             Err(e) => {
                 // No fresh frame this tick: the watchdog judges the input's age as for any
                 // tick without one.
                 self.count(FaultKind::Input, &e);
-                false
+                None
             }
         };
         let input_received_ns = monotonic_ns();
         // A new frame received more than stale_after ago is not fresh: judged (and held) as no
         // frame at all (docs/loop.md, the watchdog).
-        let received_ns = self.frame.receive_time_ns;
+        let received_ns = newest.as_ref().map_or(0, |f| f.receive_time_ns);
         let young = self.watchdog.is_young(input_received_ns, received_ns);
-        let frame = (fresh && young).then_some(&self.frame);
+        let frame: Option<&MocapFrame> = newest.as_deref().filter(|_| young);
+        if let Some(frame) = frame {
+            self.input_addr = frame as *const MocapFrame as usize;
+        }
         let check = frame.map(
             |frame| match self.observer.observe(frame, &mut self.humans) {
                 Ok((robot, humans)) => {
@@ -515,6 +526,8 @@ impl<S: Service> LiveLoop<S> {
                 }
             },
         );
+        // The sample goes back to its publisher now: what the tick needs of it is in `held`.
+        drop(newest);
         let new = check.map(|check| NewFrame::new(check, received_ns));
         let transition = self.watchdog.update(input_received_ns, new);
         if !self.core.arrived {

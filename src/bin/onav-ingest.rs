@@ -8,7 +8,8 @@
 //!
 //! The config file is a stack config whose `[ingest]` table is read (or a bare ingest config);
 //! see `onav_ingest::config`. Prints `READY` on stdout once the UDP socket is bound (Vicon) or the
-//! client is started (VRPN; the server need not be up yet) and the publisher open; on
+//! client is started (VRPN; the server need not be up yet) and the publisher open, after one
+//! `rt: ...` line saying which `[ingest.rt]` settings took effect (as `onav-loop` prints); on
 //! SIGINT, SIGTERM or SIGHUP it stops, prints one `onav-ingest stats: ...` line and exits 0.
 //! Logs go to stderr (`RUST_LOG`, default `info`).
 //!
@@ -28,6 +29,7 @@ use onav_bus::ipc::Bus;
 use onav_ingest::config::{IngestConfig, SourceKind};
 use onav_ingest::run::{run, NODE_NAME};
 use onav_ingest::vrpn_client;
+use onav_rt::sched::apply_rt_settings;
 
 /// Vicon Tracker UDP object stream or VRPN trackers -> onav/mocap/frames.
 #[derive(Parser, Debug)]
@@ -108,6 +110,13 @@ fn main_inner(args: Args) -> anyhow::Result<()> {
         .context("cannot install the SIGINT/SIGTERM/SIGHUP handler")?;
 
     let bus = Bus::open(NODE_NAME)?;
+    // [ingest.rt]: on this (the only ingest) thread, reported like the loop's before READY.
+    let report = apply_rt_settings(&config.rt);
+    {
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "{report}");
+        let _ = out.flush();
+    }
     let stats = match config.source_kind {
         SourceKind::ViconUdp => run(&config, &bus, &shutdown, |_| ready())?.to_string(),
         SourceKind::Vrpn => vrpn_client::run(&config, &bus, &shutdown, ready)?.to_string(),
