@@ -17,6 +17,7 @@
 //! |---|---|---|---|---|---|
 //! | `onav/mocap/frames` | [`MocapFrame`] | 512 | 1 | 4 | 16 |
 //! | `onav/robot/cmd` | [`DriveCommand`] | 256 | 1 | 4 | 16 |
+//! | `onav/robot/sent` | [`SentCommand`] | 256 | 1 | 4 | 16 |
 //! | `onav/control/state` | [`NavState`] | 256 | 1 | 4 | 16 |
 //! | `onav/control/timing` | [`TickTiming`] | 256 | 1 | 4 | 16 |
 //! | `onav/trial/events` | [`TrialEvent`] | 64 | 16 | 16 | 16 |
@@ -93,7 +94,7 @@ pub type LocalService = iceoryx2::service::local::Service;
 type ReceivedSample<S, T> = iceoryx2::sample::Sample<S, T, ()>;
 
 use crate::clock::monotonic_ns;
-use crate::payload::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
+use crate::payload::{DriveCommand, MocapFrame, NavState, SentCommand, TickTiming, TrialEvent};
 use crate::service;
 
 /// Environment variable holding the per-run iceoryx2 prefix; every process of a run reads it.
@@ -142,6 +143,9 @@ pub mod qos {
         max_subscribers: 16,
         max_nodes: 32,
     };
+    /// `onav/robot/sent`: the actuator (the drive, or the sim's Jackal; plus a test), at the
+    /// stream rate (the loop's rate, up to 1 kHz, and keep-alives).
+    pub const ROBOT_SENT: Qos = LOOP_OUTPUT;
     /// `onav/trial/events`: every process publishes, on change.
     pub const TRIAL_EVENTS: Qos = Qos {
         buffer: 64,
@@ -208,6 +212,24 @@ impl Payload for TickTiming {
     }
     fn stamp_ns(&self) -> u64 {
         self.publish_ns
+    }
+    fn set_stamp_ns(&mut self, _ns: u64) {}
+}
+
+/// [`SentCommand`]'s stamp is the moment the velocity was written to the actuator, which the
+/// actuator sets (the drive stamps a `TwistStamped` from the same read); publishing leaves it
+/// unchanged.
+impl Payload for SentCommand {
+    const SERVICE: &'static str = service::ROBOT_SENT;
+    const QOS: Qos = qos::ROBOT_SENT;
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn stamp_ns(&self) -> u64 {
+        self.stamp_ns
     }
     fn set_stamp_ns(&mut self, _ns: u64) {}
 }
@@ -625,6 +647,15 @@ impl<S: Service> Bus<S> {
     }
     /// Subscriber of [`DriveCommand`]s on `onav/robot/cmd`.
     pub fn cmd_subscriber(&self) -> Result<Subscriber<DriveCommand, S>, BusError> {
+        self.subscriber()
+    }
+    /// Publisher of [`SentCommand`]s on `onav/robot/sent` (the actuator: the drive, or the
+    /// sim's Jackal).
+    pub fn sent_publisher(&self) -> Result<Publisher<SentCommand, S>, BusError> {
+        self.publisher()
+    }
+    /// Subscriber of [`SentCommand`]s on `onav/robot/sent`.
+    pub fn sent_subscriber(&self) -> Result<Subscriber<SentCommand, S>, BusError> {
         self.subscriber()
     }
     /// Publisher of [`NavState`]s on `onav/control/state`.

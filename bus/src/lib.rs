@@ -5,6 +5,7 @@
 //! |---|---|---|
 //! | [`service::MOCAP_FRAMES`] | [`MocapFrame`] | ingest, sim, replay |
 //! | [`service::ROBOT_CMD`] | [`DriveCommand`] | rt-loop |
+//! | [`service::ROBOT_SENT`] | [`SentCommand`] | drive, sim (the actuator) |
 //! | [`service::CONTROL_STATE`] | [`NavState`] | rt-loop |
 //! | [`service::CONTROL_TIMING`] | [`TickTiming`] | rt-loop |
 //! | [`service::TRIAL_EVENTS`] | [`TrialEvent`] | all |
@@ -33,6 +34,8 @@ pub mod service {
     pub const MOCAP_FRAMES: &str = "onav/mocap/frames";
     /// Drive commands from the loop.
     pub const ROBOT_CMD: &str = "onav/robot/cmd";
+    /// What the actuator (the drive, or the sim's Jackal) actually sent the robot.
+    pub const ROBOT_SENT: &str = "onav/robot/sent";
     /// Navigation state from the loop.
     pub const CONTROL_STATE: &str = "onav/control/state";
     /// Tick timing from the loop.

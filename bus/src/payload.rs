@@ -248,6 +248,117 @@ impl Default for DriveCommand {
     }
 }
 
+/// Which actuator a [`SentCommand`] went to, as carried in [`SentCommand::actuator`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "ACTUATOR_")]
+pub enum Actuator {
+    /// The sim lab's Jackal (`onav-sim live`).
+    Sim = 0,
+    /// A ROS 2 robot, `geometry_msgs/msg/Twist` over DDS (`onav-drive`).
+    Ros2Twist = 1,
+    /// A ROS 2 robot, `geometry_msgs/msg/TwistStamped` over DDS (`onav-drive`).
+    Ros2TwistStamped = 2,
+}
+
+/// Why a [`SentCommand`] was sent, as carried in [`SentCommand::why`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "WHY_")]
+pub enum SentWhy {
+    /// A new DriveCommand, followed (held to the limits if `limited`; a hold or arrived
+    /// command's zero).
+    Stream = 0,
+    /// No new DriveCommand for one stream period: the current output again.
+    KeepAlive = 1,
+    /// Zero because the command asked for failsafe, had an unknown mode, or was not finite.
+    ZeroOnFailsafe = 2,
+    /// Zero because no command came for the timeout (loss of the loop).
+    ZeroOnLoss = 3,
+    /// Zero because the actuator is shutting down.
+    ZeroOnShutdown = 4,
+}
+
+/// What the robot was actually sent: one per velocity written to the actuator (after the
+/// drive's limits, keep-alives and zeros), so the log's `/cmd_vel` is what the robot heard,
+/// not the loop's intent ([`DriveCommand`]).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
+#[type_name("onav::SentCommand")]
+#[msg(
+    name = "onav_msgs/msg/SentCommand",
+    constants = Actuator,
+    constants = SentWhy
+)]
+pub struct SentCommand {
+    /// Publisher sequence number (no gaps).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC when the velocity was written to the actuator, ns.
+    pub stamp_ns: u64,
+    /// Forward speed sent, m/s (`linear.x`).
+    pub v: f64,
+    /// Turn rate sent, rad/s, counter-clockwise positive (`angular.z`).
+    pub omega: f64,
+    /// An [`Actuator`] code, one of `ACTUATOR_*`.
+    pub actuator: u32,
+    /// A [`SentWhy`] code, one of `WHY_*`.
+    pub why: u32,
+    /// 1 when the command was held to the speed or acceleration limits, else 0.
+    pub limited: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// `tick` of the DriveCommand it came from (`u64::MAX` if none).
+    pub cmd_tick: u64,
+    /// `seq` of the DriveCommand it came from (`u64::MAX` if none).
+    pub cmd_seq: u64,
+    /// The header stamp written with it, Unix ns (`TwistStamped`; 0 when the message has no
+    /// header).
+    pub header_stamp_ns: u64,
+}
+
+impl SentCommand {
+    /// A velocity sent to `actuator` for `why`, from no command (seq and stamp are filled in
+    /// by the publisher).
+    pub fn new(actuator: Actuator, why: SentWhy, v: f64, omega: f64) -> SentCommand {
+        SentCommand {
+            seq: 0,
+            stamp_ns: 0,
+            v,
+            omega,
+            actuator: actuator as u32,
+            why: why as u32,
+            limited: 0,
+            reserved: 0,
+            cmd_tick: u64::MAX,
+            cmd_seq: u64::MAX,
+            header_stamp_ns: 0,
+        }
+    }
+
+    /// The same, from the DriveCommand `cmd`.
+    pub fn from_command(mut self, cmd: &DriveCommand) -> SentCommand {
+        self.cmd_tick = cmd.tick;
+        self.cmd_seq = cmd.seq;
+        self
+    }
+
+    /// The actuator, if the code is valid.
+    pub fn actuator_kind(&self) -> Result<Actuator, UnknownCode> {
+        Actuator::try_from(self.actuator)
+    }
+
+    /// Why it was sent, if the code is valid.
+    pub fn sent_why(&self) -> Result<SentWhy, UnknownCode> {
+        SentWhy::try_from(self.why)
+    }
+}
+
+impl Default for SentCommand {
+    fn default() -> Self {
+        SentCommand::new(Actuator::Sim, SentWhy::Stream, 0.0, 0.0)
+    }
+}
+
 /// No focal human (stored in [`NavState::focal_id`]).
 pub const NO_FOCAL: i64 = -1;
 
