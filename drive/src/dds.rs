@@ -177,18 +177,34 @@ impl CmdVelPublisher {
 
     /// Writes one velocity (a `TwistStamped` is stamped with the wall clock now).
     pub fn publish(&self, velocity: Velocity) -> Result<(), DdsWriteError> {
+        self.publish_stamped(velocity, Time::now().to_nanos().max(0) as u64)
+            .map(|_| ())
+    }
+
+    /// Writes one velocity; a `TwistStamped` gets `stamp_unix_ns` (Unix ns) as its header
+    /// stamp. Returns the header stamp written (0 for a `Twist`, which has no header).
+    pub fn publish_stamped(
+        &self,
+        velocity: Velocity,
+        stamp_unix_ns: u64,
+    ) -> Result<u64, DdsWriteError> {
         let twist = Twist::from_velocity(velocity);
         match &self.writer {
-            Writer::Twist(w) => w.write(twist, None).map_err(|e| self.write_error(e)),
+            Writer::Twist(w) => w
+                .write(twist, None)
+                .map(|()| 0)
+                .map_err(|e| self.write_error(e)),
             Writer::Stamped(w) => {
                 let message = TwistStamped {
                     header: Header {
-                        stamp: Time::now(),
+                        stamp: Time::from_nanos(stamp_unix_ns.min(i64::MAX as u64) as i64),
                         frame_id: self.frame_id.clone(),
                     },
                     twist,
                 };
-                w.write(message, None).map_err(|e| self.write_error(e))
+                w.write(message, None)
+                    .map(|()| stamp_unix_ns)
+                    .map_err(|e| self.write_error(e))
             }
         }
     }

@@ -8,6 +8,19 @@
 //! loss of the loop is noticed (zero once, then silence). On shutdown a zero is written, and
 //! the process waits (up to 0.5 s) for the matched readers to acknowledge it.
 //!
+//! Every velocity written to DDS is published, as written, on `onav/robot/sent`
+//! ([`SentCommand`]: the velocity after the limits, why it was sent (stream, keep-alive, zero
+//! on failsafe, on loss of the loop, on shutdown), the DriveCommand it came from, the header
+//! stamp of a `TwistStamped`), so the log's `/cmd_vel` is what the robot was sent. A write that
+//! fails sent nothing and publishes nothing (it is counted in [`RunStats::write_failures`]).
+//!
+//! `TwistStamped` stamps are Unix time: the write's CLOCK_MONOTONIC stamp plus one clock offset
+//! the drive measures itself when it starts ([`WallClock::measure`]) and holds, so the stamps
+//! never step if NTP or PTP slews the clock. Its own, not the logger's: the drive must stamp
+//! right whether or not a logger runs, and however the two are started or restarted, with no
+//! channel between them; two offsets measured on one host differ only by what the clock was
+//! slewed between the two measurements. The stamp it wrote is in each [`SentCommand`].
+//!
 //! Trial events (`onav/trial/events`, origin `drive`, kind `note`) mark the start, a loss of
 //! the loop, its return and the shutdown; when the event service has no room for another
 //! publisher the drive runs without them.
@@ -15,10 +28,14 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use onav_bus::clock::WallClock;
 use onav_bus::ipc::{Bus, BusError, Publisher, Subscriber};
-use onav_bus::{monotonic_ns, DriveCommand, Origin, TrialEvent, TrialEventKind};
+use onav_bus::{
+    monotonic_ns, Actuator, DriveCommand, DriveMode, Origin, SentCommand, SentWhy, TrialEvent,
+    TrialEventKind,
+};
 
-use crate::config::DriveConfig;
+use crate::config::{DriveConfig, MessageType};
 use crate::dds::{CmdVelPublisher, DdsOpenError};
 use crate::stream::{decide, limit_interval, Latest, StreamState, Velocity, Why};
 
@@ -92,6 +109,9 @@ struct Drive<'a> {
     config: &'a DriveConfig,
     publisher: &'a CmdVelPublisher,
     events: Option<Publisher<TrialEvent>>,
+    sent: Publisher<SentCommand>,
+    actuator: Actuator,
+    clock: WallClock,
     period_ns: u64,
     state: StreamState,
     newest: Option<(DriveCommand, u64)>,
@@ -112,11 +132,27 @@ impl Drive<'_> {
         }
     }
 
-    /// Writes one velocity; a failure is counted (and logged now and then), and the stream
-    /// goes on: the next keep-alive tries again.
-    fn write(&mut self, velocity: Velocity) {
-        match self.publisher.publish(velocity) {
-            Ok(()) => self.stats.written += 1,
+    /// Writes one velocity and publishes what was written; a failure is counted (and logged
+    /// now and then), and the stream goes on: the next keep-alive tries again.
+    fn write(&mut self, velocity: Velocity, why: SentWhy, limited: bool) {
+        let stamp_ns = monotonic_ns();
+        match self
+            .publisher
+            .publish_stamped(velocity, self.clock.to_unix_ns(stamp_ns))
+        {
+            Ok(header_stamp_ns) => {
+                self.stats.written += 1;
+                let mut sent = SentCommand::new(self.actuator, why, velocity.v, velocity.omega);
+                if let Some((command, _)) = &self.newest {
+                    sent = sent.from_command(command);
+                }
+                sent.limited = u32::from(limited);
+                sent.header_stamp_ns = header_stamp_ns;
+                sent.stamp_ns = stamp_ns;
+                if let Err(e) = self.sent.publish(&mut sent) {
+                    tracing::warn!("cannot publish what was sent: {e}");
+                }
+            }
             Err(e) => {
                 self.stats.write_failures += 1;
                 if self.stats.write_failures == 1 || self.stats.write_failures.is_multiple_of(1000)
@@ -156,7 +192,15 @@ impl Drive<'_> {
             if !same {
                 self.value_since_ns = now;
             }
-            self.write(velocity);
+            let why = match step.why {
+                Why::LossOfLoop => SentWhy::ZeroOnLoss,
+                Why::Stop(DriveMode::Failsafe) | Why::UnknownMode(_) | Why::NonFinite => {
+                    SentWhy::ZeroOnFailsafe
+                }
+                _ if !fresh => SentWhy::KeepAlive,
+                _ => SentWhy::Stream,
+            };
+            self.write(velocity, why, step.why == Why::Limited);
             if !fresh {
                 self.stats.keep_alives += 1;
             }
@@ -241,6 +285,7 @@ pub fn run_with(
     on_ready: impl FnOnce(&CmdVelPublisher),
 ) -> Result<RunStats, RunError> {
     let mut commands: Subscriber<DriveCommand> = bus.cmd_subscriber()?;
+    let sent = bus.sent_publisher()?;
     let events = match bus.events_publisher() {
         Ok(p) => Some(p),
         Err(e) => {
@@ -252,6 +297,12 @@ pub fn run_with(
         config,
         publisher,
         events,
+        sent,
+        actuator: match publisher.message() {
+            MessageType::Twist => Actuator::Ros2Twist,
+            MessageType::TwistStamped => Actuator::Ros2TwistStamped,
+        },
+        clock: WallClock::measure(),
         period_ns: (1e9 / config.rate_hz) as u64,
         state: StreamState::Silent,
         newest: None,
@@ -280,7 +331,7 @@ pub fn run_with(
 
     // Whatever ends the stream (shutdown, or a bus failure), the last output is a zero.
     let streamed = stream(&mut drive, &mut commands, shutdown);
-    drive.write(Velocity::ZERO);
+    drive.write(Velocity::ZERO, SentWhy::ZeroOnShutdown, false);
     match publisher.wait_for_acknowledgments(SHUTDOWN_ACK_WAIT) {
         Ok(true) => {}
         Ok(false) => {
