@@ -11,12 +11,19 @@
 //! | `target` | where Vicon datagrams go | `"127.0.0.1:51001"` |
 //! | `buffer_size` | Vicon datagram size (padded) | 1024 |
 //! | `command_timeout_s` | with no fresh command for this long the Jackal stops, as twist_mux does | 0.5 |
+//! | `actuator` | the sim's Jackal is the robot: it publishes what it applies on `onav/robot/sent`, logged as `/cmd_vel`; `false` when `onav-drive` drives a robot (the drive is then the actuator) | true |
+//!
+//! As the actuator, the lab publishes one [`SentCommand`] per mocap period, the velocity it
+//! applied to the Jackal for that period: the newest command (`stream` when it is new,
+//! `keep-alive` when held), zero when the command asks for failsafe or names no mode
+//! (`zero on failsafe`), zero when the command is older than `command_timeout_s` (`zero on
+//! loss`), and a last zero when the lab stops (`zero on shutdown`).
 //!
 //! Time runs on absolute deadlines (`clock_nanosleep(TIMER_ABSTIME)`) one mocap period apart; the world is
 //! advanced to each frame's time before it is filmed, with the command held since the previous frame.
 
-use onav_bus::ipc::{Bus, BusError};
-use onav_bus::{monotonic_ns, DriveCommand, DriveMode};
+use onav_bus::ipc::{Bus, BusError, Publisher};
+use onav_bus::{monotonic_ns, Actuator, DriveCommand, DriveMode, SentCommand, SentWhy};
 use onav_world::scenario::{Scenario, ScenarioError};
 use onav_world::vicon::{VirtualVicon, World, WorldError};
 use serde::Deserialize;
@@ -53,6 +60,13 @@ pub struct LiveConfig {
     /// The Jackal stops when the newest command is older than this, s.
     #[serde(default = "default_timeout")]
     pub command_timeout_s: f64,
+    /// The sim's Jackal is the robot's actuator: it publishes what it applies.
+    #[serde(default = "default_actuator")]
+    pub actuator: bool,
+}
+
+fn default_actuator() -> bool {
+    true
 }
 
 fn default_target() -> SocketAddr {
@@ -164,6 +178,23 @@ pub struct LiveStats {
     pub command_timeouts: u64,
     /// Frames that could not be sent (socket or bus errors).
     pub send_errors: u64,
+    /// Velocities published on `onav/robot/sent` (as the actuator).
+    pub sent: u64,
+}
+
+/// Publishes what the Jackal applied, when the lab is the actuator.
+fn publish_sent(
+    publisher: &mut Option<Publisher<SentCommand>>,
+    stats: &mut LiveStats,
+    sent: SentCommand,
+) {
+    if let Some(p) = publisher.as_mut() {
+        let mut sent = sent;
+        sent.stamp_ns = monotonic_ns();
+        if p.publish(&mut sent).is_ok() {
+            stats.sent += 1;
+        }
+    }
 }
 
 /// Runs the lab until `stop` is set: builds the world, opens the bus (and socket), calls `on_ready`, then
@@ -189,6 +220,10 @@ pub fn run(
         });
     }
     let mut commands = bus.cmd_subscriber()?;
+    let mut sent_publisher = match cfg.actuator {
+        true => Some(bus.sent_publisher()?),
+        false => None,
+    };
     let mut publisher = match cfg.emit {
         Emit::Bus => Some(bus.mocap_publisher()?),
         Emit::ViconUdp => None,
@@ -232,22 +267,36 @@ pub fn run(
         // Drive: the newest command (every pending one counted, only the newest copied out),
         // or stop when it is stale.
         let received_before = commands.received();
-        if commands.latest_into(&mut newest_command)? {
+        let fresh = commands.latest_into(&mut newest_command)?;
+        if fresh {
             last_command = Some((newest_command, monotonic_ns()));
         }
         stats.commands += commands.received() - received_before;
-        let (v, omega) = match last_command {
+        let sent = match last_command {
             Some((cmd, at)) if monotonic_ns().saturating_sub(at) <= timeout_ns => {
-                match cmd.drive_mode() {
-                    Ok(DriveMode::Run) => (cmd.v, cmd.omega),
-                    _ => (0.0, 0.0),
+                let held = if fresh {
+                    SentWhy::Stream
+                } else {
+                    SentWhy::KeepAlive
+                };
+                let (why, v, omega) = match cmd.drive_mode() {
+                    Ok(DriveMode::Run) => (held, cmd.v, cmd.omega),
+                    Ok(DriveMode::Hold | DriveMode::Arrived) => (held, 0.0, 0.0),
+                    Ok(DriveMode::Failsafe) | Err(_) => (SentWhy::ZeroOnFailsafe, 0.0, 0.0),
+                };
+                SentCommand::new(Actuator::Sim, why, v, omega).from_command(&cmd)
+            }
+            last => {
+                stats.command_timeouts += 1;
+                let zero = SentCommand::new(Actuator::Sim, SentWhy::ZeroOnLoss, 0.0, 0.0);
+                match last {
+                    Some((cmd, _)) => zero.from_command(&cmd),
+                    None => zero,
                 }
             }
-            _ => {
-                stats.command_timeouts += 1;
-                (0.0, 0.0)
-            }
         };
+        let (v, omega) = (sent.v, sent.omega);
+        publish_sent(&mut sent_publisher, &mut stats, sent);
         world.jackal.command(v, omega, period_s);
         world.advance_to(vicon.next_frame_ns());
         let mut frame = vicon.capture(&world);
@@ -273,5 +322,13 @@ pub fn run(
             stats.send_errors += 1;
         }
     }
+    // The lab stops: the Jackal is left with zero, and the log says so.
+    world.jackal.command(0.0, 0.0, period_s);
+    let last = SentCommand::new(Actuator::Sim, SentWhy::ZeroOnShutdown, 0.0, 0.0);
+    let last = match last_command {
+        Some((cmd, _)) => last.from_command(&cmd),
+        None => last,
+    };
+    publish_sent(&mut sent_publisher, &mut stats, last);
     Ok(stats)
 }
