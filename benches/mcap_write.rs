@@ -138,17 +138,19 @@ fn append_records(sample: &Sample, tf_frame_id: &str, out: &mut BareRecords) {
         Sample::State(m) => m.seq,
         Sample::Timing(m) => m.seq,
         Sample::Event(m) => m.seq,
+        Sample::Sent(m) => m.seq,
     };
     let mut main = Vec::new();
     let mut derived = Vec::new();
     match sample {
         Sample::Mocap(m) => {
             m.encode_cdr(&mut main);
-            encode_tf(m, tf_frame_id, &mut derived);
+            encode_tf(m, m.publish_time_ns, tf_frame_id, &mut derived);
         }
-        Sample::Cmd(m) => {
+        Sample::Cmd(m) => m.encode_cdr(&mut main),
+        Sample::Sent(m) => {
             m.encode_cdr(&mut main);
-            Twist::from_command(m).encode_cdr(&mut derived);
+            Twist::from_sent(m).encode_cdr(&mut derived);
         }
         Sample::State(m) => m.encode_cdr(&mut main),
         Sample::Timing(m) => m.encode_cdr(&mut main),
@@ -180,7 +182,7 @@ fn bare_records(samples: &[Sample], messages: usize, tf_frame_id: &str) -> BareR
         records: Vec::new(),
         first: vec![0],
     };
-    let mut seqs = [0u64; 7];
+    let mut seqs = [0u64; onav_logger::Channel::COUNT];
     for i in 0..messages {
         let mut sample = samples[i % samples.len()];
         let channel = sample.channel().index();
@@ -238,6 +240,10 @@ fn stamp(sample: &mut Sample, seq: u64, ns: u64) {
             m.seq = seq;
             m.publish_ns = ns;
         }
+        Sample::Sent(m) => {
+            m.seq = seq;
+            m.stamp_ns = ns;
+        }
         Sample::Event(m) => {
             m.seq = seq;
             m.stamp_ns = ns;
@@ -262,7 +268,7 @@ fn run_stack(
     let path = next_path(dir, "stack", n);
     let meta = TrialMeta::new("bench");
     let mut writer = TrialWriter::create_at(&path, &meta, options).expect("create stack file");
-    let mut seqs = [0u64; 7];
+    let mut seqs = [0u64; onav_logger::Channel::COUNT];
     let start = Instant::now();
     for i in 0..iters {
         let sample = &mut workload.samples[i as usize % RING];
@@ -344,11 +350,12 @@ fn run_encode(workload: &mut Workload, tf_frame_id: &str, iters: u64) -> Duratio
         match sample {
             Sample::Mocap(m) => {
                 m.encode_cdr(&mut main);
-                encode_tf(m, tf_frame_id, &mut derived);
+                encode_tf(m, m.publish_time_ns, tf_frame_id, &mut derived);
             }
-            Sample::Cmd(m) => {
+            Sample::Cmd(m) => m.encode_cdr(&mut main),
+            Sample::Sent(m) => {
                 m.encode_cdr(&mut main);
-                Twist::from_command(m).encode_cdr(&mut derived);
+                Twist::from_sent(m).encode_cdr(&mut derived);
             }
             Sample::State(m) => m.encode_cdr(&mut main),
             Sample::Timing(m) => m.encode_cdr(&mut main),

@@ -48,7 +48,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 frame.seq = i;
                 frame.publish_time_ns = 1_000_000_000_000 + i * 10_000;
                 black_box(&*frame).encode_cdr(&mut main_buf);
-                encode_tf(black_box(&*frame), DEFAULT_TF_FRAME, &mut derived);
+                let stamp = frame.publish_time_ns;
+                encode_tf(black_box(&*frame), stamp, DEFAULT_TF_FRAME, &mut derived);
                 bytes += main_buf.len() + derived.len();
             }
         }

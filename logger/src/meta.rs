@@ -3,6 +3,7 @@
 //! carries: trial file names and UTC times (no calendar crate: the conversion is Howard
 //! Hinnant's `civil_from_days`).
 
+use onav_bus::clock::WallClock;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -19,21 +20,41 @@ pub struct AttachedFile {
 }
 
 /// When a trial started, on both clocks (the `onav` metadata's `start_unix_ns` and
-/// `start_monotonic_ns`).
+/// `start_monotonic_ns`), read back to back: the pair is the trial's one clock offset
+/// (`clock_offset_ns` = unix - monotonic), applied to every stamp that leaves the stack (log
+/// and publish times, `/tf` header stamps), so times never step inside a trial.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct TrialStart {
     /// Wall-clock time, Unix ns.
     pub unix_ns: u64,
-    /// CLOCK_MONOTONIC, ns (the clock of every log time in the file).
+    /// CLOCK_MONOTONIC, ns (the clock of the payloads' stamps).
     pub monotonic_ns: u64,
+    /// How closely the pair was read: the gap between the two monotonic reads around the
+    /// wall-clock read, ns ([`WallClock::gap_ns`]; 0 when not known).
+    pub gap_ns: u64,
 }
 
 impl TrialStart {
-    /// Now, on both clocks.
+    /// Now, on both clocks: the best of a few back-to-back reads ([`WallClock::measure`]).
     pub fn now() -> TrialStart {
+        TrialStart::from_clock(WallClock::measure())
+    }
+
+    /// The start of a measured wall clock.
+    pub fn from_clock(clock: WallClock) -> TrialStart {
         TrialStart {
-            unix_ns: unix_ns(SystemTime::now()),
-            monotonic_ns: onav_bus::monotonic_ns(),
+            unix_ns: clock.unix_ns,
+            monotonic_ns: clock.monotonic_ns,
+            gap_ns: clock.gap_ns,
+        }
+    }
+
+    /// The trial's clock offset (CLOCK_MONOTONIC to Unix ns).
+    pub fn clock(&self) -> WallClock {
+        WallClock {
+            unix_ns: self.unix_ns,
+            monotonic_ns: self.monotonic_ns,
+            gap_ns: self.gap_ns,
         }
     }
 

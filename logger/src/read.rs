@@ -30,7 +30,7 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use onav_bus::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
+use onav_bus::{DriveCommand, MocapFrame, NavState, SentCommand, TickTiming, TrialEvent};
 
 use crate::meta::{AttachedFile, TrialMeta, TrialStart};
 use crate::schema::{Channel, DecodeError, Logged, LoggedMessage, Sample, Transform, Twist};
@@ -46,21 +46,15 @@ const READ_BUFFER: usize = 256 * 1024;
 
 /// Which channels a [`TrialReader`] decodes; the others are counted, not decoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Select([bool; 7]);
+pub struct Select([bool; Channel::COUNT]);
 
 impl Select {
     /// No channel decoded (counting only).
-    pub const NONE: Select = Select([false; 7]);
+    pub const NONE: Select = Select([false; Channel::COUNT]);
     /// Every channel, `/cmd_vel` and `/tf` included.
-    pub const ALL: Select = Select([true; 7]);
-    /// The five bus payload channels (what a copy needs: `/tf` and `/cmd_vel` derive from them).
-    pub const PAYLOADS: Select = Select::of(&[
-        Channel::MocapFrames,
-        Channel::RobotCmd,
-        Channel::ControlState,
-        Channel::ControlTiming,
-        Channel::TrialEvents,
-    ]);
+    pub const ALL: Select = Select([true; Channel::COUNT]);
+    /// The bus payload channels (what a copy needs: `/tf` and `/cmd_vel` derive from them).
+    pub const PAYLOADS: Select = Select::of(&Channel::PAYLOADS);
     /// Mocap frames only (play).
     pub const FRAMES: Select = Select::of(&[Channel::MocapFrames]);
     /// What resim needs: frames, commands, states.
@@ -72,7 +66,7 @@ impl Select {
 
     /// These channels.
     pub const fn of(channels: &[Channel]) -> Select {
-        let mut set = [false; 7];
+        let mut set = [false; Channel::COUNT];
         let mut i = 0;
         while i < channels.len() {
             set[channels[i] as usize] = true;
@@ -131,7 +125,8 @@ pub struct ReadMessage {
     pub channel: Channel,
     /// MCAP sequence (the payload seq, truncated to u32).
     pub sequence: u32,
-    /// MCAP log time (the publish stamp, CLOCK_MONOTONIC ns).
+    /// MCAP log time: the payload's publish stamp in Unix ns (CLOCK_MONOTONIC ns in files
+    /// written before the logger moved log times to the wall clock: [`TrialHead::log_time_is_unix`]).
     pub log_time: u64,
     /// MCAP publish time (the same).
     pub publish_time: u64,
@@ -142,9 +137,10 @@ pub struct ReadMessage {
 /// How much of a file a reader got out, and why it stopped.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Recovery {
-    /// Messages read per channel ([`Channel::index`]), decoded or not selected; not the
-    /// undecodable ones.
-    pub counts: [u64; 7],
+    /// Messages read per channel ([`Channel::index`]), decoded or not selected (a chunk of
+    /// channels none of which is selected is counted from its message indexes, unopened); not
+    /// the undecodable ones.
+    pub counts: [u64; Channel::COUNT],
     /// Messages on topics that are not onav channels (skipped).
     pub foreign: u64,
     /// Messages that failed to decode (skipped).
@@ -183,7 +179,7 @@ impl std::fmt::Display for Recovery {
 }
 
 /// Per-channel counts as `(topic, n)` pairs, channels with messages only.
-pub fn channel_counts(counts: &[u64; 7]) -> Vec<(&'static str, u64)> {
+pub fn channel_counts(counts: &[u64; Channel::COUNT]) -> Vec<(&'static str, u64)> {
     Channel::ALL
         .iter()
         .map(|c| (c.topic(), counts[c.index()]))
@@ -400,6 +396,7 @@ impl Seen {
             Channel::TrialEvents => {
                 self.put(&m, TrialEvent::decode_cdr(m.data), Sample::Event, out)
             }
+            Channel::RobotSent => self.put(&m, SentCommand::decode_cdr(m.data), Sample::Sent, out),
             Channel::CmdVel | Channel::Tf => self.recovery.counts[m.channel.index()] += 1,
         }
         Ok(())
@@ -432,7 +429,115 @@ impl Seen {
 pub struct TrialReader<R: Read> {
     pump: Pump<R>,
     seen: Seen,
+    chunks: Chunks,
     done: bool,
+}
+
+/// Chunks as the outer pump hands them over, whole and unopened: each waits until its message
+/// indexes (which follow it) tell which channels it holds; one that holds none of the selected
+/// channels is counted from its indexes and never decompressed, any other is opened and its
+/// records read from an inner pump over its bytes.
+#[derive(Default)]
+struct Chunks {
+    /// The waiting chunk record (opcode, length, body), if `waiting`.
+    bytes: Vec<u8>,
+    waiting: bool,
+    /// Its message indexes so far: messages per channel, and whether any names a channel
+    /// that is selected or not an onav channel.
+    counts: [u64; Channel::COUNT],
+    indexed: bool,
+    wanted: bool,
+    /// The opened chunk.
+    open: Option<Pump<std::io::Cursor<Vec<u8>>>>,
+    /// What the outer pump gave after the waiting chunk, kept while the chunk is read.
+    stash: Option<Stashed>,
+    stash_bytes: Vec<u8>,
+    /// Chunks skipped unopened, and opened.
+    skipped: u64,
+    opened: u64,
+}
+
+/// An outer record (or the outer stream's end) put aside while an opened chunk is read.
+enum Stashed {
+    /// A record: its opcode (its body is in [`Chunks::stash_bytes`]).
+    Record(u8),
+    /// The end of the outer stream: clean (None) or the error that ended it.
+    End(Option<String>),
+}
+
+impl Chunks {
+    /// Keeps a chunk record's body as the waiting chunk.
+    fn wait(&mut self, body: &[u8]) {
+        self.bytes.clear();
+        self.bytes.push(op::CHUNK);
+        self.bytes
+            .extend_from_slice(&(body.len() as u64).to_le_bytes());
+        self.bytes.extend_from_slice(body);
+        self.waiting = true;
+        self.counts = [0; Channel::COUNT];
+        self.indexed = false;
+        self.wanted = false;
+    }
+
+    /// Notes one message index of the waiting chunk.
+    fn index(&mut self, seen: &Seen, body: &[u8]) -> Result<(), String> {
+        if let Record::MessageIndex(index) =
+            mcap::parse_record(op::MESSAGE_INDEX, body).map_err(|e| e.to_string())?
+        {
+            self.indexed = true;
+            match seen
+                .channels
+                .get(usize::from(index.channel_id))
+                .copied()
+                .flatten()
+            {
+                Some(channel) if !seen.select.wants(channel) => {
+                    self.counts[channel.index()] += index.records.len() as u64;
+                }
+                _ => self.wanted = true,
+            }
+        }
+        Ok(())
+    }
+
+    /// Decides the waiting chunk (its indexes are all in, or the stream ended after it):
+    /// opens it (true) or counts it unopened (false). `force` opens it whatever its indexes
+    /// say (the stream ended: some may be missing).
+    fn decide(&mut self, seen: &mut Seen, force: bool) -> bool {
+        self.waiting = false;
+        if force || !self.indexed || self.wanted {
+            self.opened += 1;
+            let bytes = std::mem::take(&mut self.bytes);
+            self.open = Some(Pump::new(
+                std::io::Cursor::new(bytes),
+                LinearReaderOptions::default()
+                    .with_skip_start_magic(true)
+                    .with_skip_end_magic(true)
+                    .with_prevalidate_chunk_crcs(true),
+            ));
+            true
+        } else {
+            self.skipped += 1;
+            for (total, n) in seen.recovery.counts.iter_mut().zip(self.counts) {
+                *total += n;
+            }
+            false
+        }
+    }
+
+    /// Puts an outer record aside until the opened chunk is read.
+    fn stash(&mut self, opcode: u8, body: &[u8]) {
+        self.stash_bytes.clear();
+        self.stash_bytes.extend_from_slice(body);
+        self.stash = Some(Stashed::Record(opcode));
+    }
+
+    /// The opened chunk is read: its buffer is kept for the next one.
+    fn close(&mut self) {
+        if let Some(pump) = self.open.take() {
+            self.bytes = pump.source.into_inner();
+        }
+    }
 }
 
 impl TrialReader<BufReader<File>> {
@@ -453,12 +558,14 @@ impl<R: Read> TrialReader<R> {
     /// Streams from any byte source.
     pub fn new(source: R, select: Select) -> Self {
         TrialReader {
-            // A chunk is decompressed whole and its CRC checked before its first message comes
-            // out: a chunk cut short yields nothing, never a part.
+            // Chunks come out of the file whole and unopened (a chunk cut short never comes
+            // out); an opened one is decompressed whole and its CRC checked before its first
+            // message comes out, so a chunk yields all its messages or none.
             pump: Pump::new(
                 source,
-                LinearReaderOptions::default().with_prevalidate_chunk_crcs(true),
+                LinearReaderOptions::default().with_emit_chunks(true),
             ),
+            chunks: Chunks::default(),
             seen: Seen {
                 select,
                 channels: Vec::new(),
@@ -495,6 +602,11 @@ impl<R: Read> TrialReader<R> {
 }
 
 impl<R: Read> TrialReader<R> {
+    /// Chunks skipped unopened (none of their channels selected) and chunks opened, so far.
+    pub fn chunks_skipped_opened(&self) -> (u64, u64) {
+        (self.chunks.skipped, self.chunks.opened)
+    }
+
     /// Reads records until `take` puts something in its slot; None at the end of the stream.
     /// (A slot, not a return value: a frame is 3 KB, and moving it up through the layers of
     /// options and results for every record would copy it for every record.)
@@ -504,27 +616,89 @@ impl<R: Read> TrialReader<R> {
     ) -> Option<T> {
         let mut out = None;
         while !self.done {
-            let seen = &mut self.seen;
-            match self
-                .pump
-                .next_record(|opcode, data| take(seen, opcode, data, &mut out))
-            {
-                None => {
-                    self.done = true;
-                    self.seen.recovery.complete = self.seen.recovery.error.is_none();
+            let TrialReader {
+                pump, seen, chunks, ..
+            } = self;
+            // The records of an opened chunk first.
+            if let Some(open) = chunks.open.as_mut() {
+                match open.next_record(|opcode, data| take(seen, opcode, data, &mut out)) {
+                    None => chunks.close(),
+                    Some(Err(e)) | Some(Ok(Err(e))) => self.end(Some(e)),
+                    Some(Ok(Ok(()))) => {}
                 }
-                Some(Err(e)) | Some(Ok(Err(e))) => {
-                    self.done = true;
-                    self.seen.recovery.error = Some(e);
+                if out.is_some() {
+                    return out;
                 }
-                Some(Ok(Ok(()))) => {
-                    if out.is_some() {
-                        return out;
+                continue;
+            }
+            // Then what the outer stream gave after that chunk.
+            if let Some(stashed) = chunks.stash.take() {
+                match stashed {
+                    Stashed::End(error) => self.end(error),
+                    Stashed::Record(op::CHUNK) => {
+                        let body = std::mem::take(&mut chunks.stash_bytes);
+                        chunks.wait(&body);
+                        chunks.stash_bytes = body;
+                    }
+                    Stashed::Record(opcode) => {
+                        let body = std::mem::take(&mut chunks.stash_bytes);
+                        if let Err(e) = take(seen, opcode, &body, &mut out) {
+                            self.end(Some(e));
+                        }
+                        self.chunks.stash_bytes = body;
                     }
                 }
+                if out.is_some() {
+                    return out;
+                }
+                continue;
+            }
+            // Then the next outer record.
+            let next = pump.next_record(|opcode, data| match opcode {
+                op::MESSAGE_INDEX if chunks.waiting => chunks.index(seen, data),
+                op::MESSAGE_INDEX => Ok(()),
+                _ => {
+                    if chunks.waiting && chunks.decide(seen, false) {
+                        chunks.stash(opcode, data);
+                        Ok(())
+                    } else if opcode == op::CHUNK {
+                        chunks.wait(data);
+                        Ok(())
+                    } else {
+                        take(seen, opcode, data, &mut out)
+                    }
+                }
+            });
+            match next {
+                Some(Ok(Ok(()))) => {}
+                Some(Ok(Err(e))) => self.end(Some(e)),
+                // The stream ended (cleanly or not) after a chunk whose indexes may be cut
+                // off: the chunk is whole, so it is opened, and the end comes after it.
+                None | Some(Err(_)) if chunks.waiting => {
+                    let error = match next {
+                        Some(Err(e)) => Some(e),
+                        _ => None,
+                    };
+                    chunks.decide(seen, true);
+                    chunks.stash = Some(Stashed::End(error));
+                }
+                None => self.end(None),
+                Some(Err(e)) => self.end(Some(e)),
+            }
+            if out.is_some() {
+                return out;
             }
         }
         None
+    }
+
+    /// The stream ends: cleanly (complete unless an error was noted) or with `error`.
+    fn end(&mut self, error: Option<String>) {
+        self.done = true;
+        match error {
+            Some(e) => self.seen.recovery.error = Some(e),
+            None => self.seen.recovery.complete = self.seen.recovery.error.is_none(),
+        }
     }
 }
 
@@ -637,7 +811,17 @@ impl TrialHead {
         Some(TrialStart {
             unix_ns: ns("start_unix_ns")?,
             monotonic_ns: ns("start_monotonic_ns")?,
+            gap_ns: ns("clock_offset_gap_ns").unwrap_or(0),
         })
+    }
+
+    /// Whether the file's log and publish times are Unix ns (`log_time = unix` in the `onav`
+    /// metadata); files from before that are CLOCK_MONOTONIC ns. Replay never needs to know:
+    /// it times everything by the payloads' own (monotonic) stamps.
+    pub fn log_time_is_unix(&self) -> bool {
+        self.onav()
+            .and_then(|m| m.get("log_time"))
+            .is_some_and(|v| v == "unix")
     }
 
     /// The trial as it was described to the writer, for a copy of it: name (else
@@ -674,12 +858,14 @@ pub struct Trial {
     pub timings: Vec<TickTiming>,
     /// `/onav/trial/events`.
     pub events: Vec<TrialEvent>,
+    /// `/onav/robot/sent`.
+    pub sent: Vec<SentCommand>,
     /// `/cmd_vel`.
     pub cmd_vel: Vec<Twist>,
     /// `/tf`, one list of transforms per message.
     pub tf: Vec<Vec<Transform>>,
     /// Messages per channel ([`Channel::index`]).
-    pub counts: [u64; 7],
+    pub counts: [u64; Channel::COUNT],
     /// Metadata records by name (`onav`, `parameters`, `onav_counts`).
     pub metadata: Metadata,
     /// Attachments (the configuration).
@@ -716,6 +902,7 @@ pub fn read_trial(path: &Path) -> Result<Trial, ReadError> {
             Ok(LoggedMessage::State(m)) => trial.states.push(m),
             Ok(LoggedMessage::Timing(m)) => trial.timings.push(m),
             Ok(LoggedMessage::Event(m)) => trial.events.push(m),
+            Ok(LoggedMessage::Sent(m)) => trial.sent.push(m),
             Ok(LoggedMessage::CmdVel(m)) => trial.cmd_vel.push(m),
             Ok(LoggedMessage::Tf(m)) => trial.tf.push(m),
             Err(e) => tracing::warn!("{}: {e}", path.display()),
@@ -740,7 +927,9 @@ pub fn read_trial(path: &Path) -> Result<Trial, ReadError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::schema::tests::{sample_cmd, sample_frame, sample_state, sample_timing};
+    use crate::schema::tests::{
+        sample_cmd, sample_frame, sample_sent, sample_state, sample_timing,
+    };
     use crate::{TrialWriter, WriterOptions};
 
     /// A finished trial of `n` ticks of every payload, in 4 KiB chunks, with a config attached.
@@ -758,6 +947,7 @@ mod tests {
             w.write(&sample_cmd(seq)).unwrap();
             w.write(&sample_state(seq)).unwrap();
             w.write(&sample_timing(seq)).unwrap();
+            w.write(&sample_sent(seq)).unwrap();
         }
         w.finish().unwrap().path
     }
@@ -807,9 +997,20 @@ mod tests {
         let recovery = reader.recovery();
         assert!(recovery.complete);
         assert_eq!(recovery.counts[Channel::Tf.index()], 50);
+        assert_eq!(recovery.counts[Channel::CmdVel.index()], 50);
         assert_eq!(recovery.counts[Channel::ControlTiming.index()], 50);
-        assert_eq!(recovery.messages(), 300);
+        assert_eq!(recovery.messages(), 350);
         assert_eq!(reader.metadata()["onav_counts"]["/tf.written"], "50");
+        // The derived channels' chunks were counted from their indexes, never opened.
+        let (skipped, opened) = reader.chunks_skipped_opened();
+        assert!(
+            skipped > 0 && opened > 0,
+            "{skipped} skipped, {opened} opened"
+        );
+        let mut all = TrialReader::open(&path, Select::ALL).unwrap();
+        assert_eq!(all.by_ref().count(), 350);
+        assert_eq!(all.chunks_skipped_opened(), (0, skipped + opened));
+        assert_eq!(all.recovery().counts, recovery.counts);
         // Samples: the payloads, in file order.
         let mut reader =
             TrialReader::open(&path, Select::NONE.with(Channel::ControlState)).unwrap();

@@ -118,17 +118,18 @@ pub struct RunReport {
     /// Every trial file, finished or failed, in order.
     pub trials: Vec<TrialSummary>,
     /// Samples the drain thread could not queue (queue full), per channel ([`Channel::index`]).
-    pub queue_drops: [u64; 7],
+    pub queue_drops: [u64; Channel::COUNT],
     /// Samples received outside any trial (after a Stop, before the next Start), per channel.
-    pub outside_trial: [u64; 7],
+    pub outside_trial: [u64; Channel::COUNT],
     /// Seq gaps the bus subscribers counted (overflow before the logger took them), per channel.
-    pub bus_gaps: [u64; 7],
+    pub bus_gaps: [u64; Channel::COUNT],
 }
 
-/// The five subscribers.
+/// The subscribers, one per payload channel.
 struct Subscribers {
     mocap: Subscriber<onav_bus::MocapFrame>,
     cmd: Subscriber<onav_bus::DriveCommand>,
+    sent: Subscriber<onav_bus::SentCommand>,
     state: Subscriber<onav_bus::NavState>,
     timing: Subscriber<onav_bus::TickTiming>,
     events: Subscriber<onav_bus::TrialEvent>,
@@ -140,7 +141,7 @@ fn drain_one<T: Payload + Default>(
     sub: &mut Subscriber<T>,
     wrap: fn(T) -> Sample,
     tx: &Sender<Sample>,
-    queue_drops: &mut [u64; 7],
+    queue_drops: &mut [u64; Channel::COUNT],
 ) -> Result<(), BusError> {
     sub.take_notifications()?;
     let mut value = T::default();
@@ -158,25 +159,32 @@ impl Subscribers {
         Ok(Subscribers {
             mocap: bus.mocap_subscriber()?,
             cmd: bus.cmd_subscriber()?,
+            sent: bus.sent_subscriber()?,
             state: bus.state_subscriber()?,
             timing: bus.timing_subscriber()?,
             events: bus.events_subscriber()?,
         })
     }
 
-    fn drain(&mut self, tx: &Sender<Sample>, drops: &mut [u64; 7]) -> Result<(), BusError> {
+    fn drain(
+        &mut self,
+        tx: &Sender<Sample>,
+        drops: &mut [u64; Channel::COUNT],
+    ) -> Result<(), BusError> {
         drain_one(&mut self.mocap, Sample::Mocap, tx, drops)?;
         drain_one(&mut self.cmd, Sample::Cmd, tx, drops)?;
+        drain_one(&mut self.sent, Sample::Sent, tx, drops)?;
         drain_one(&mut self.state, Sample::State, tx, drops)?;
         drain_one(&mut self.timing, Sample::Timing, tx, drops)?;
         drain_one(&mut self.events, Sample::Event, tx, drops)?;
         Ok(())
     }
 
-    fn gaps(&self) -> [u64; 7] {
-        let mut g = [0; 7];
+    fn gaps(&self) -> [u64; Channel::COUNT] {
+        let mut g = [0; Channel::COUNT];
         g[Channel::MocapFrames.index()] = self.mocap.gaps();
         g[Channel::RobotCmd.index()] = self.cmd.gaps();
+        g[Channel::RobotSent.index()] = self.sent.gaps();
         g[Channel::ControlState.index()] = self.state.gaps();
         g[Channel::ControlTiming.index()] = self.timing.gaps();
         g[Channel::TrialEvents.index()] = self.events.gaps();
@@ -211,7 +219,7 @@ where
         }
     };
     let (tx, rx) = crossbeam_channel::bounded::<Sample>(config.queue_capacity.max(1));
-    let mut queue_drops = [0u64; 7];
+    let mut queue_drops = [0u64; Channel::COUNT];
 
     std::thread::scope(|scope| {
         let first_path = first.path().to_owned();
@@ -239,7 +247,7 @@ fn drain_loop(
     ws: &onav_bus::ipc::WaitSet<onav_bus::ipc::IpcService>,
     subs: &mut Subscribers,
     tx: &Sender<Sample>,
-    queue_drops: &mut [u64; 7],
+    queue_drops: &mut [u64; Channel::COUNT],
     stop: &AtomicBool,
     poll: Duration,
 ) -> Result<(), RunError> {
@@ -255,6 +263,8 @@ fn drain_loop(
                 ws.attach_notification(subs.mocap.listener())
                     .map_err(attach_failed)?,
                 ws.attach_notification(subs.cmd.listener())
+                    .map_err(attach_failed)?,
+                ws.attach_notification(subs.sent.listener())
                     .map_err(attach_failed)?,
                 ws.attach_notification(subs.state.listener())
                     .map_err(attach_failed)?,
@@ -280,9 +290,9 @@ fn write_thread(
     rx: Receiver<Sample>,
     start_ns: u64,
     emit: &(dyn Fn(LoggerEvent) + Sync),
-) -> (Vec<TrialSummary>, [u64; 7]) {
+) -> (Vec<TrialSummary>, [u64; Channel::COUNT]) {
     let mut trials = Vec::new();
-    let mut outside = [0u64; 7];
+    let mut outside = [0u64; Channel::COUNT];
     let mut current = Some(first);
     let mut started = false;
     let tick = Duration::from_millis(config.writer.flush_ms.clamp(1, 100));

@@ -8,8 +8,13 @@
 //! | `/onav/control/state` | `onav_msgs/msg/NavState` | [`NavState`] |
 //! | `/onav/control/timing` | `onav_msgs/msg/TickTiming` | [`TickTiming`] |
 //! | `/onav/trial/events` | `onav_msgs/msg/TrialEvent` | [`TrialEvent`] |
-//! | `/cmd_vel` | `geometry_msgs/msg/Twist` | [`DriveCommand`]: linear.x = v, angular.z = omega |
+//! | `/onav/robot/sent` | `onav_msgs/msg/SentCommand` | [`SentCommand`] |
+//! | `/cmd_vel` | `geometry_msgs/msg/Twist` | [`SentCommand`]: linear.x = v, angular.z = omega |
 //! | `/tf` | `tf2_msgs/msg/TFMessage` | [`MocapFrame`]: one transform per tracked body |
+//!
+//! [`CHANNELS`] is that table in code, the one place that says which topics exist, with which
+//! schema, from which payload, stamped with which of its fields, in which chunks
+//! ([`ChannelSpec`]): the writer, the readers and the live view all work from it.
 //!
 //! The `onav_msgs` types are the bus payloads themselves: each payload's
 //! `#[derive(onav_msg::Message)]` (in `onav_bus`) is its one description, so its schema text
@@ -38,7 +43,8 @@
 //! ```
 
 use onav_bus::{
-    Body, DriveCommand, MocapFrame, NavState, Payload, TickTiming, TrialEvent, BODY_NAME_LEN,
+    Body, DriveCommand, MocapFrame, NavState, Payload, SentCommand, TickTiming, TrialEvent,
+    BODY_NAME_LEN,
 };
 use onav_msg::cdr::{Block, CdrReader, CdrWriter, BLOCK_LEN, PREFIX_LEN};
 use onav_msg::text::text_len;
@@ -115,7 +121,7 @@ pub const TF_MESSAGE_SCHEMA: &str = concat!(
 pub enum Channel {
     /// `/onav/mocap/frames`: [`MocapFrame`].
     MocapFrames,
-    /// `/onav/robot/cmd`: [`DriveCommand`].
+    /// `/onav/robot/cmd`: [`DriveCommand`], the loop's intent.
     RobotCmd,
     /// `/onav/control/state`: [`NavState`].
     ControlState,
@@ -123,40 +129,161 @@ pub enum Channel {
     ControlTiming,
     /// `/onav/trial/events`: [`TrialEvent`].
     TrialEvents,
-    /// `/cmd_vel`: `geometry_msgs/msg/Twist` from each [`DriveCommand`].
+    /// `/onav/robot/sent`: [`SentCommand`], what the actuator sent the robot.
+    RobotSent,
+    /// `/cmd_vel`: `geometry_msgs/msg/Twist` from each [`SentCommand`].
     CmdVel,
     /// `/tf`: `tf2_msgs/msg/TFMessage` from each [`MocapFrame`].
     Tf,
 }
 
+/// Which chunks a channel's messages go in: the bus payloads together, the channels derived
+/// for ROS tools (`/tf`, `/cmd_vel`) in chunks of their own, so a reader that needs only
+/// payloads (resim, play, recover) never decompresses them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ChunkGroup {
+    /// The bus payloads, recorded as they travelled.
+    Payloads,
+    /// Derived from a payload for ROS tools (Foxglove's 3D panel, plots of `/cmd_vel`).
+    Derived,
+}
+
+/// Everything the file says of one channel: the one table the writer, the readers and the
+/// live view work from (docs/logging.md, "Channels").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChannelSpec {
+    /// The channel.
+    pub channel: Channel,
+    /// The MCAP topic.
+    pub topic: &'static str,
+    /// The ROS 2 type name, the MCAP schema name.
+    pub schema_name: &'static str,
+    /// The full `ros2msg` definition, dependencies concatenated.
+    pub schema_text: &'static str,
+    /// The payload channel its messages are made from (itself for a payload channel).
+    pub from: Channel,
+    /// The payload field whose CLOCK_MONOTONIC stamp, moved to Unix time by the trial's one
+    /// offset, is each message's log time, publish time (and header stamp, for `/tf`).
+    pub stamp: &'static str,
+    /// The chunks it is written in.
+    pub group: ChunkGroup,
+}
+
+/// The channels, in [`Channel::index`] order.
+pub const CHANNELS: [ChannelSpec; Channel::COUNT] = [
+    ChannelSpec {
+        channel: Channel::MocapFrames,
+        topic: "/onav/mocap/frames",
+        schema_name: MocapFrame::TYPE_NAME,
+        schema_text: MocapFrame::SCHEMA_TEXT,
+        from: Channel::MocapFrames,
+        stamp: "publish_time_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::RobotCmd,
+        topic: "/onav/robot/cmd",
+        schema_name: DriveCommand::TYPE_NAME,
+        schema_text: DriveCommand::SCHEMA_TEXT,
+        from: Channel::RobotCmd,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::ControlState,
+        topic: "/onav/control/state",
+        schema_name: NavState::TYPE_NAME,
+        schema_text: NavState::SCHEMA_TEXT,
+        from: Channel::ControlState,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::ControlTiming,
+        topic: "/onav/control/timing",
+        schema_name: TickTiming::TYPE_NAME,
+        schema_text: TickTiming::SCHEMA_TEXT,
+        from: Channel::ControlTiming,
+        stamp: "publish_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::TrialEvents,
+        topic: "/onav/trial/events",
+        schema_name: TrialEvent::TYPE_NAME,
+        schema_text: TrialEvent::SCHEMA_TEXT,
+        from: Channel::TrialEvents,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::RobotSent,
+        topic: "/onav/robot/sent",
+        schema_name: SentCommand::TYPE_NAME,
+        schema_text: SentCommand::SCHEMA_TEXT,
+        from: Channel::RobotSent,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::CmdVel,
+        topic: "/cmd_vel",
+        schema_name: "geometry_msgs/msg/Twist",
+        schema_text: TWIST_SCHEMA,
+        from: Channel::RobotSent,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Derived,
+    },
+    ChannelSpec {
+        channel: Channel::Tf,
+        topic: "/tf",
+        schema_name: "tf2_msgs/msg/TFMessage",
+        schema_text: TF_MESSAGE_SCHEMA,
+        from: Channel::MocapFrames,
+        stamp: "publish_time_ns",
+        group: ChunkGroup::Derived,
+    },
+];
+
 impl Channel {
+    /// How many channels there are.
+    pub const COUNT: usize = 8;
+
     /// Every channel, in the order of [`Channel::index`].
-    pub const ALL: [Channel; 7] = [
+    pub const ALL: [Channel; Channel::COUNT] = [
         Channel::MocapFrames,
         Channel::RobotCmd,
         Channel::ControlState,
         Channel::ControlTiming,
         Channel::TrialEvents,
+        Channel::RobotSent,
         Channel::CmdVel,
         Channel::Tf,
     ];
 
+    /// The bus payload channels (what a copy of a trial needs: the others derive from them).
+    pub const PAYLOADS: [Channel; 6] = [
+        Channel::MocapFrames,
+        Channel::RobotCmd,
+        Channel::ControlState,
+        Channel::ControlTiming,
+        Channel::TrialEvents,
+        Channel::RobotSent,
+    ];
+
     /// Position in [`Channel::ALL`] (for per-channel tables).
-    pub fn index(self) -> usize {
+    pub const fn index(self) -> usize {
         self as usize
+    }
+
+    /// The channel's row of [`CHANNELS`].
+    pub const fn spec(self) -> &'static ChannelSpec {
+        &CHANNELS[self as usize]
     }
 
     /// The MCAP topic.
     pub fn topic(self) -> &'static str {
-        match self {
-            Channel::MocapFrames => "/onav/mocap/frames",
-            Channel::RobotCmd => "/onav/robot/cmd",
-            Channel::ControlState => "/onav/control/state",
-            Channel::ControlTiming => "/onav/control/timing",
-            Channel::TrialEvents => "/onav/trial/events",
-            Channel::CmdVel => "/cmd_vel",
-            Channel::Tf => "/tf",
-        }
+        self.spec().topic
     }
 
     /// The channel of a topic.
@@ -166,28 +293,22 @@ impl Channel {
 
     /// The ROS 2 type name, the MCAP schema name.
     pub fn schema_name(self) -> &'static str {
-        match self {
-            Channel::MocapFrames => MocapFrame::TYPE_NAME,
-            Channel::RobotCmd => DriveCommand::TYPE_NAME,
-            Channel::ControlState => NavState::TYPE_NAME,
-            Channel::ControlTiming => TickTiming::TYPE_NAME,
-            Channel::TrialEvents => TrialEvent::TYPE_NAME,
-            Channel::CmdVel => "geometry_msgs/msg/Twist",
-            Channel::Tf => "tf2_msgs/msg/TFMessage",
-        }
+        self.spec().schema_name
     }
 
     /// The full `ros2msg` definition, dependencies concatenated.
     pub fn schema_text(self) -> &'static str {
-        match self {
-            Channel::MocapFrames => MocapFrame::SCHEMA_TEXT,
-            Channel::RobotCmd => DriveCommand::SCHEMA_TEXT,
-            Channel::ControlState => NavState::SCHEMA_TEXT,
-            Channel::ControlTiming => TickTiming::SCHEMA_TEXT,
-            Channel::TrialEvents => TrialEvent::SCHEMA_TEXT,
-            Channel::CmdVel => TWIST_SCHEMA,
-            Channel::Tf => TF_MESSAGE_SCHEMA,
-        }
+        self.spec().schema_text
+    }
+
+    /// The chunks its messages go in.
+    pub fn group(self) -> ChunkGroup {
+        self.spec().group
+    }
+
+    /// Whether it is derived from another channel's payload (`/tf`, `/cmd_vel`).
+    pub fn is_derived(self) -> bool {
+        self.spec().from != self
     }
 }
 
@@ -244,6 +365,10 @@ impl Logged for TickTiming {
     const CHANNEL: Channel = Channel::ControlTiming;
 }
 
+impl Logged for SentCommand {
+    const CHANNEL: Channel = Channel::RobotSent;
+}
+
 impl Logged for TrialEvent {
     const CHANNEL: Channel = Channel::TrialEvents;
 
@@ -267,12 +392,22 @@ pub struct Twist {
 }
 
 impl Twist {
-    /// The planar command: linear.x = v, angular.z = omega.
-    pub fn from_command(cmd: &DriveCommand) -> Twist {
+    /// The planar velocity: linear.x = v, angular.z = omega.
+    pub fn planar(v: f64, omega: f64) -> Twist {
         Twist {
-            linear: [cmd.v, 0.0, 0.0],
-            angular: [0.0, 0.0, cmd.omega],
+            linear: [v, 0.0, 0.0],
+            angular: [0.0, 0.0, omega],
         }
+    }
+
+    /// What the robot was sent: linear.x = v, angular.z = omega.
+    pub fn from_sent(sent: &SentCommand) -> Twist {
+        Twist::planar(sent.v, sent.omega)
+    }
+
+    /// The loop's intent: linear.x = v, angular.z = omega.
+    pub fn from_command(cmd: &DriveCommand) -> Twist {
+        Twist::planar(cmd.v, cmd.omega)
     }
 
     /// Writes the CDR message into `buf` (cleared first).
@@ -293,26 +428,28 @@ impl Twist {
     }
 }
 
-/// The `builtin_interfaces/msg/Time` of a CLOCK_MONOTONIC stamp: (sec, nanosec).
+/// The `builtin_interfaces/msg/Time` of a stamp in ns (Unix ns in a trial file; the
+/// epoch is the stamp's): (sec, nanosec).
 ///
-/// Seconds saturate at `i32::MAX` (68 years of uptime).
+/// Seconds saturate at `i32::MAX` (the year 2038 for Unix time, as ROS 2's own `Time`).
 pub fn ros_time(stamp_ns: u64) -> (i32, u32) {
     let sec = i32::try_from(stamp_ns / 1_000_000_000).unwrap_or(i32::MAX);
     (sec, (stamp_ns % 1_000_000_000) as u32)
 }
 
 /// Writes the `tf2_msgs/msg/TFMessage` of a mocap frame into `buf` (cleared first), with no
-/// allocation: one `TransformStamped` per tracked body ([`onav_bus::Body::is_tracked`]), stamped with the
-/// frame's publish time, parent `frame_id`, child frame the body's name, rotation reordered
-/// from the payload's `[w, x, y, z]` to ROS's `x, y, z, w`.
-pub fn encode_tf(frame: &MocapFrame, frame_id: &str, buf: &mut Vec<u8>) {
+/// allocation: one `TransformStamped` per tracked body ([`onav_bus::Body::is_tracked`]), stamped
+/// `stamp_ns` (the writer passes the frame's publish time in Unix ns), parent `frame_id`, child
+/// frame the body's name, rotation reordered from the payload's `[w, x, y, z]` to ROS's `x, y,
+/// z, w`.
+pub fn encode_tf(frame: &MocapFrame, stamp_ns: u64, frame_id: &str, buf: &mut Vec<u8>) {
     let mut w = CdrWriter::new(buf);
     let bodies = frame.bodies();
     // Per transform: stamp 8, frame_id string, padding, child string, padding, 7 f64s.
     w.reserve(4 + bodies.len() * (8 + 4 + frame_id.len() + 1 + MAX_TRANSFORM_TAIL) + BLOCK_LEN);
     // One pass over the bodies: the count is filled in after them.
     let count = w.sequence_len_later();
-    let (sec, nanosec) = ros_time(frame.publish_time_ns);
+    let (sec, nanosec) = ros_time(stamp_ns);
     // Every transform starts 4-aligned with the same stamp and frame_id: their bytes (padding
     // to 4 included) are built once and copied, when they are short enough to.
     let mut prefix_bytes = [0; BLOCK_LEN];
@@ -406,6 +543,8 @@ pub enum Sample {
     Timing(TickTiming),
     /// A trial event.
     Event(TrialEvent),
+    /// What the robot was sent.
+    Sent(SentCommand),
 }
 
 impl Sample {
@@ -417,6 +556,7 @@ impl Sample {
             Sample::State(_) => Channel::ControlState,
             Sample::Timing(_) => Channel::ControlTiming,
             Sample::Event(_) => Channel::TrialEvents,
+            Sample::Sent(_) => Channel::RobotSent,
         }
     }
 }
@@ -435,6 +575,8 @@ pub enum LoggedMessage {
     Timing(TickTiming),
     /// From `/onav/trial/events`.
     Event(TrialEvent),
+    /// From `/onav/robot/sent`.
+    Sent(SentCommand),
     /// From `/cmd_vel`.
     CmdVel(Twist),
     /// From `/tf`.
@@ -450,12 +592,13 @@ impl LoggedMessage {
             Channel::ControlState => LoggedMessage::State(NavState::decode_cdr(data)?),
             Channel::ControlTiming => LoggedMessage::Timing(TickTiming::decode_cdr(data)?),
             Channel::TrialEvents => LoggedMessage::Event(TrialEvent::decode_cdr(data)?),
+            Channel::RobotSent => LoggedMessage::Sent(SentCommand::decode_cdr(data)?),
             Channel::CmdVel => LoggedMessage::CmdVel(Twist::decode_cdr(data)?),
             Channel::Tf => LoggedMessage::Tf(decode_tf(data)?),
         })
     }
 
-    /// The bus payload, for the five onav channels (None for `/cmd_vel` and `/tf`).
+    /// The bus payload, for the payload channels (None for `/cmd_vel` and `/tf`).
     pub fn sample(&self) -> Option<Sample> {
         Some(match self {
             LoggedMessage::Mocap(m) => Sample::Mocap(*m),
@@ -463,6 +606,7 @@ impl LoggedMessage {
             LoggedMessage::State(m) => Sample::State(*m),
             LoggedMessage::Timing(m) => Sample::Timing(*m),
             LoggedMessage::Event(m) => Sample::Event(*m),
+            LoggedMessage::Sent(m) => Sample::Sent(*m),
             LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) => return None,
         })
     }
@@ -551,6 +695,21 @@ pub(crate) mod tests {
         }
     }
 
+    /// What the drive sent for tick `seq`: awkward floats, every field set.
+    pub(crate) fn sample_sent(seq: u64) -> SentCommand {
+        let mut sent = SentCommand::new(
+            onav_bus::Actuator::Ros2Twist,
+            onav_bus::SentWhy::Stream,
+            0.75,
+            0.1 + 0.2,
+        )
+        .from_command(&sample_cmd(seq));
+        sent.seq = seq;
+        sent.stamp_ns = 5_000_000_200 + seq * 10_000_000;
+        sent.limited = (seq % 2) as u32;
+        sent
+    }
+
     fn round_trip<M: Logged + PartialEq + core::fmt::Debug>(value: M) -> Vec<u8> {
         let mut buf = Vec::new();
         value.encode_cdr(&mut buf);
@@ -571,6 +730,7 @@ pub(crate) mod tests {
         assert_eq!(back.robot_y.to_bits(), 1e-310f64.to_bits());
         round_trip(sample_cmd(5));
         round_trip(sample_timing(6));
+        round_trip(sample_sent(7));
         let mut event = TrialEvent::new(TrialEventKind::FailsafeEntered, Origin::Loop, 9, "stale");
         event.seq = 2;
         event.stamp_ns = 77;
@@ -653,7 +813,7 @@ pub(crate) mod tests {
     fn tf_has_one_transform_per_tracked_body() {
         let frame = sample_frame(1);
         let mut buf = Vec::new();
-        encode_tf(&frame, "world", &mut buf);
+        encode_tf(&frame, frame.publish_time_ns, "world", &mut buf);
         let tf = decode_tf(&buf).unwrap();
         assert_eq!(tf.len(), 2, "the occluded body is left out");
         assert_eq!(tf[0].child_frame_id, "jackal");
@@ -1204,7 +1364,7 @@ pub(crate) mod tests {
             reference::frame(&frame, &mut want);
             assert_eq!(got, want, "frame of round {round}");
             let frame_id = &frame_ids[round % frame_ids.len()];
-            encode_tf(&frame, frame_id, &mut got);
+            encode_tf(&frame, frame.publish_time_ns, frame_id, &mut got);
             reference::tf(&frame, frame_id, &mut want);
             assert_eq!(got, want, "/tf of round {round}, frame_id {frame_id:?}");
 

@@ -1,23 +1,37 @@
 //! One trial to one MCAP file: [`TrialWriter`], its per-channel counts and drops, and its
 //! errors.
 //!
-//! A trial file holds:
+//! A trial file holds (docs/logging.md):
 //! - every [`Channel`] (schemas and channels registered once, at creation, so even a silent
 //!   channel is listed), each message with log time = publish time = the payload's publish
-//!   stamp ([`Logged::log_time_ns`], CLOCK_MONOTONIC ns) and sequence = the payload's `seq`
-//!   truncated to `u32` (it wraps after 2^32 messages of one publisher: about 500 days at
-//!   100 Hz; the full `seq` is in the message itself);
+//!   stamp ([`Logged::log_time_ns`], CLOCK_MONOTONIC) moved to Unix ns by the trial's one clock
+//!   offset ([`TrialStart::clock`], measured when the trial starts and held for the whole
+//!   trial, so times never step inside it), and sequence = the payload's `seq` truncated to
+//!   `u32` (it wraps after 2^32 messages of one publisher: about 500 days at 100 Hz; the full
+//!   `seq` is in the message itself). The payloads keep their CLOCK_MONOTONIC stamps;
+//! - `/cmd_vel` from each [`SentCommand`] (what the actuator sent the robot), `/tf` from each
+//!   [`MocapFrame`] (header stamps in Unix time too), when `ros_channels` is on;
 //! - metadata record `onav` (scenario, name, host, software version, start time as UTC text,
-//!   Unix ns and CLOCK_MONOTONIC ns, writer options), `parameters` (the configuration as
+//!   Unix ns and CLOCK_MONOTONIC ns, the clock offset, how closely it was measured and the
+//!   clock's synchronisation state, writer options), `parameters` (the configuration as
 //!   dotted key/values) and, written by [`TrialWriter::finish`], `onav_counts` (per channel:
 //!   written, drops, restarts, lost);
 //! - the configuration file as an attachment.
 //!
-//! Chunks are zstd by default, 128 KiB uncompressed target, and [`TrialWriter::maybe_flush`]
-//! closes the open chunk at most every 100 ms, so a `kill -9` loses at most that much: the
-//! closed chunks of an unfinished file (no footer) still stream out of
-//! [`TrialReader`](crate::TrialReader) and of Python's
-//! `NonSeekingReader(..., log_time_order=False)`.
+//! **Chunks.** zstd by default, 128 KiB uncompressed target. The bus payloads and the derived
+//! channels (`/tf`, `/cmd_vel`, [`ChunkGroup`]) go in chunks of their own: the payloads through
+//! the `mcap` writer's open chunk, the derived messages held here until the payload chunk
+//! closes, then written as a chunk right after it. So a pair of chunks covers each stretch of
+//! the trial, and a reader that needs only payloads (resim, play, recover) skips the derived
+//! chunks unopened. [`TrialWriter::maybe_flush`] closes both at most every 100 ms, so a
+//! `kill -9` loses at most that much.
+//!
+//! **Whole chunks.** The `mcap` writer runs with seeking disabled: it buffers each chunk in
+//! memory and writes it once, with its real length, when it closes (then its message indexes),
+//! instead of writing a placeholder header it seeks back to fix. The file is then only ever
+//! appended to, so a file cut at any byte (a crash) ends at a record boundary or inside its
+//! last record, never at a placeholder, and every streaming reader (ours, Python's, Foxglove's
+//! `@mcap/core`) reads it cleanly to its last closed chunk.
 //!
 //! Drops: per channel, the writer counts the gaps in `seq` it sees (per publisher: trial
 //! events by origin). A `seq` that goes back, or repeats, is a publisher restart, counted in
@@ -27,9 +41,10 @@
 
 use crate::meta::{trial_file_name, utc_text, TrialMeta, TrialStart};
 use crate::options::{OptionsError, WriterOptions};
-use crate::schema::{encode_tf, Channel, Logged, Sample, Twist};
+use crate::schema::{encode_tf, Channel, ChunkGroup, Logged, Sample, Twist};
 use crate::schema::{MESSAGE_ENCODING, SCHEMA_ENCODING};
-use onav_bus::{DriveCommand, MocapFrame};
+use onav_bus::clock::{ClockSync, WallClock};
+use onav_bus::{MocapFrame, SentCommand};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -129,7 +144,7 @@ pub struct TrialSummary {
     /// The file.
     pub path: PathBuf,
     /// Counts per channel, indexed by [`Channel::index`].
-    pub counts: [ChannelCounts; 7],
+    pub counts: [ChannelCounts; Channel::COUNT],
 }
 
 impl TrialSummary {
@@ -187,14 +202,28 @@ impl Sink for std::io::Cursor<Vec<u8>> {
     }
 }
 
+/// Derived messages (`/tf`, `/cmd_vel`) waiting for their chunk: headers and the CDR bytes,
+/// one after the other (buffers reused: nothing allocates once warm).
+#[derive(Default)]
+struct HeldChunk {
+    messages: Vec<(Channel, mcap::records::MessageHeader, usize)>,
+    data: Vec<u8>,
+}
+
+/// Bytes a message record takes in a chunk besides its data (opcode, length, header).
+const MESSAGE_RECORD_OVERHEAD: usize = 1 + 8 + 2 + 4 + 8 + 8;
+
 /// Writes one trial into one MCAP file (see the [module docs](self)).
 pub struct TrialWriter<W: Sink = BufWriter<File>> {
     path: PathBuf,
     mcap: mcap::Writer<W>,
-    channel_ids: [u16; 7],
+    channel_ids: [u16; Channel::COUNT],
     buf: Vec<u8>,
-    counts: [ChannelCounts; 7],
-    gaps: [GapTracker; 7],
+    counts: [ChannelCounts; Channel::COUNT],
+    gaps: [GapTracker; Channel::COUNT],
+    clock: WallClock,
+    held: HeldChunk,
+    open_bytes: usize,
     options: WriterOptions,
     flush_interval_ns: u64,
     last_flush_ns: u64,
@@ -278,14 +307,19 @@ impl<W: Sink> TrialWriter<W> {
         let start_monotonic_ns = onav_bus::monotonic_ns();
         let mcap_options = mcap::WriteOptions::new()
             .compression(options.compression.to_mcap())
-            .chunk_size(Some(options.chunk_size))
+            // Chunks are closed here (the payload and derived groups together), never by the
+            // mcap writer on its own.
+            .chunk_size(None)
+            // Each chunk buffered and written whole when it closes: the file is only appended
+            // to (module docs, "Whole chunks").
+            .disable_seeking(true)
             .profile("ros2")
             .library(concat!("onav-logger ", env!("CARGO_PKG_VERSION")))
             // No zstd worker threads: the write thread is the logger's one compressing core.
             .compression_threads(0);
         let fail = |e| WriteError::from_mcap(&path, e);
         let mut mcap = mcap_options.create(sink).map_err(fail)?;
-        let mut channel_ids = [0u16; 7];
+        let mut channel_ids = [0u16; Channel::COUNT];
         for channel in Channel::ALL {
             let schema = mcap
                 .add_schema(
@@ -298,6 +332,8 @@ impl<W: Sink> TrialWriter<W> {
                 .add_channel(schema, channel.topic(), MESSAGE_ENCODING, &BTreeMap::new())
                 .map_err(fail)?;
         }
+        let sync = ClockSync::read();
+        let or_unknown = |v: Option<String>| v.unwrap_or_else(|| "unknown".to_owned());
         let mut onav = BTreeMap::new();
         for (k, v) in [
             ("name", meta.name.clone()),
@@ -310,7 +346,22 @@ impl<W: Sink> TrialWriter<W> {
             ("start_monotonic_ns", start.monotonic_ns.to_string()),
             (
                 "clock",
-                "CLOCK_MONOTONIC ns (log and publish times)".to_owned(),
+                "log and publish times, /tf stamps: Unix ns = CLOCK_MONOTONIC + clock_offset_ns; \
+                 payload stamps: CLOCK_MONOTONIC ns"
+                    .to_owned(),
+            ),
+            ("log_time", "unix".to_owned()),
+            ("clock_offset_ns", start.clock().offset_ns().to_string()),
+            ("clock_offset_gap_ns", start.gap_ns.to_string()),
+            ("clock_sync", sync.state.to_owned()),
+            ("clock_sync_status", or_unknown(sync.status.map(|s| format!("{s:#x}")))),
+            ("clock_est_error_us", or_unknown(sync.est_error_us.map(|e| e.to_string()))),
+            ("clock_max_error_us", or_unknown(sync.max_error_us.map(|e| e.to_string()))),
+            ("clock_sync_daemon", sync.daemon.clone()),
+            (
+                "chunk_layout",
+                "payloads and derived channels (/tf, /cmd_vel) in chunks of their own, each written whole"
+                    .to_owned(),
             ),
             ("chunk_size", options.chunk_size.to_string()),
             ("flush_ms", options.flush_ms.to_string()),
@@ -352,8 +403,11 @@ impl<W: Sink> TrialWriter<W> {
             mcap,
             channel_ids,
             buf: Vec::with_capacity(4096),
-            counts: [ChannelCounts::default(); 7],
-            gaps: [GapTracker::default(); 7],
+            counts: [ChannelCounts::default(); Channel::COUNT],
+            gaps: [GapTracker::default(); Channel::COUNT],
+            clock: start.clock(),
+            held: HeldChunk::default(),
+            open_bytes: 0,
             flush_interval_ns: options.flush_ms * 1_000_000,
             options: options.clone(),
             last_flush_ns: start_monotonic_ns,
@@ -375,8 +429,13 @@ impl<W: Sink> TrialWriter<W> {
     }
 
     /// The counts so far, indexed by [`Channel::index`].
-    pub fn counts(&self) -> &[ChannelCounts; 7] {
+    pub fn counts(&self) -> &[ChannelCounts; Channel::COUNT] {
         &self.counts
+    }
+
+    /// The trial's clock offset, applied to every log time, publish time and `/tf` stamp.
+    pub fn clock(&self) -> WallClock {
+        self.clock
     }
 
     /// The first write error, once the writer has failed.
@@ -384,7 +443,7 @@ impl<W: Sink> TrialWriter<W> {
         self.error.as_ref()
     }
 
-    /// Writes a payload on its channel (and `/tf` or `/cmd_vel` for frames and commands).
+    /// Writes a payload on its channel (and `/tf` or `/cmd_vel` for frames and sent commands).
     pub fn write<M: Logged>(&mut self, msg: &M) -> Result<(), WriteError> {
         self.write_logged(msg)?;
         Ok(())
@@ -398,36 +457,41 @@ impl<W: Sink> TrialWriter<W> {
             Sample::State(m) => self.write_logged(m),
             Sample::Timing(m) => self.write_logged(m),
             Sample::Event(m) => self.write_logged(m),
+            Sample::Sent(m) => self.write_logged(m),
         }
     }
 
     fn write_logged<M: Logged>(&mut self, msg: &M) -> Result<(), WriteError> {
         let seq = msg.log_seq();
-        let time = msg.log_time_ns();
+        let stamp = msg.log_time_ns();
+        let time = self.clock.to_unix_ns(stamp);
         msg.encode_cdr(&mut self.buf);
         self.put(M::CHANNEL, msg.publisher_key(), seq, time)?;
         if self.options.ros_channels {
-            // Downcast by channel: the derived ROS messages of frames and commands.
+            // Downcast by channel: the derived ROS messages of frames and sent commands.
             match M::CHANNEL {
                 Channel::MocapFrames => {
                     if let Some(frame) = as_frame(msg) {
-                        encode_tf(frame, &self.options.tf_frame_id, &mut self.buf);
+                        encode_tf(frame, time, &self.options.tf_frame_id, &mut self.buf);
                         self.put(Channel::Tf, 0, seq, time)?;
                     }
                 }
-                Channel::RobotCmd => {
-                    if let Some(cmd) = as_cmd(msg) {
-                        Twist::from_command(cmd).encode_cdr(&mut self.buf);
+                Channel::RobotSent => {
+                    if let Some(sent) = as_sent(msg) {
+                        Twist::from_sent(sent).encode_cdr(&mut self.buf);
                         self.put(Channel::CmdVel, 0, seq, time)?;
                     }
                 }
                 _ => {}
             }
         }
+        if self.open_bytes.max(self.held.data.len()) >= self.options.chunk_size as usize {
+            self.close_chunks()?;
+        }
         Ok(())
     }
 
-    /// Writes `self.buf` as one message of `channel`.
+    /// Writes `self.buf` as one message of `channel` (a derived one is held for its chunk).
     fn put(&mut self, channel: Channel, key: u32, seq: u64, time: u64) -> Result<(), WriteError> {
         let i = channel.index();
         let (missing, restarted) = self.gaps[i].note(key, seq);
@@ -444,10 +508,19 @@ impl<W: Sink> TrialWriter<W> {
             log_time: time,
             publish_time: time,
         };
+        self.unflushed = true;
+        if channel.group() == ChunkGroup::Derived {
+            self.held.data.extend_from_slice(&self.buf);
+            self.held
+                .messages
+                .push((channel, header, self.buf.len() + MESSAGE_RECORD_OVERHEAD));
+            self.counts[i].written += 1;
+            return Ok(());
+        }
         match self.mcap.write_to_known_channel(&header, &self.buf) {
             Ok(()) => {
                 self.counts[i].written += 1;
-                self.unflushed = true;
+                self.open_bytes += self.buf.len() + MESSAGE_RECORD_OVERHEAD;
                 Ok(())
             }
             Err(e) => {
@@ -455,6 +528,43 @@ impl<W: Sink> TrialWriter<W> {
                 Err(self.fail(e))
             }
         }
+    }
+
+    /// Closes the open payload chunk, then writes the held derived messages as a chunk of their
+    /// own and closes it too; each reaches the file whole.
+    fn close_chunks(&mut self) -> Result<(), WriteError> {
+        self.open_bytes = 0;
+        if self.error.is_some() {
+            return Ok(());
+        }
+        self.mcap.flush().map_err(|e| self.fail(e))?;
+        if self.held.messages.is_empty() {
+            return Ok(());
+        }
+        let mut held = std::mem::take(&mut self.held);
+        let mut at = 0;
+        let mut result = Ok(());
+        for (n, (_, header, record)) in held.messages.iter().enumerate() {
+            let len = record - MESSAGE_RECORD_OVERHEAD;
+            if let Err(e) = self
+                .mcap
+                .write_to_known_channel(header, &held.data[at..at + len])
+            {
+                // This one and the rest were counted written: they are lost.
+                for (c, _, _) in &held.messages[n..] {
+                    self.counts[c.index()].written -= 1;
+                    self.counts[c.index()].lost += 1;
+                }
+                result = Err(self.fail(e));
+                break;
+            }
+            at += len;
+        }
+        held.messages.clear();
+        held.data.clear();
+        self.held = held;
+        result?;
+        self.mcap.flush().map_err(|e| self.fail(e))
     }
 
     /// Records the first error and returns a copy of it for the caller.
@@ -490,11 +600,13 @@ impl<W: Sink> TrialWriter<W> {
             return Ok(());
         }
         self.unflushed = false;
-        self.mcap.flush().map_err(|e| self.fail(e))
+        self.close_chunks()
     }
 
     /// Writes the `onav_counts` metadata, the summary and the footer, flushes and syncs the file.
     pub fn finish(mut self) -> Result<TrialSummary, FinishError> {
+        // The held derived messages are the file's last chunk; an error here is the file's.
+        let _ = self.close_chunks();
         let summary = TrialSummary {
             path: self.path.clone(),
             counts: self.counts,
@@ -548,9 +660,9 @@ fn as_frame<M: Logged>(msg: &M) -> Option<&MocapFrame> {
     (msg as &dyn std::any::Any).downcast_ref::<MocapFrame>()
 }
 
-/// The command, when `M` is [`DriveCommand`].
-fn as_cmd<M: Logged>(msg: &M) -> Option<&DriveCommand> {
-    (msg as &dyn std::any::Any).downcast_ref::<DriveCommand>()
+/// The sent command, when `M` is [`SentCommand`].
+fn as_sent<M: Logged>(msg: &M) -> Option<&SentCommand> {
+    (msg as &dyn std::any::Any).downcast_ref::<SentCommand>()
 }
 
 /// A second [`WriteError`] with the same meaning (io::Error is not Clone).
@@ -580,7 +692,9 @@ fn copy_error(err: &WriteError) -> WriteError {
 mod tests {
     use super::*;
     use crate::read::{read_trial, Select, TrialReader};
-    use crate::schema::tests::{sample_cmd, sample_frame, sample_state, sample_timing};
+    use crate::schema::tests::{
+        sample_cmd, sample_frame, sample_sent, sample_state, sample_timing,
+    };
     use onav_bus::{Origin, TrialEvent, TrialEventKind};
 
     fn event(seq: u64, kind: TrialEventKind, origin: Origin) -> TrialEvent {
@@ -597,6 +711,7 @@ mod tests {
             w.write(&sample_cmd(seq)).unwrap();
             w.write(&sample_state(seq)).unwrap();
             w.write(&sample_timing(seq)).unwrap();
+            w.write(&sample_sent(seq)).unwrap();
         }
     }
 
@@ -633,6 +748,9 @@ mod tests {
         assert_eq!(trial.cmds[9], sample_cmd(9));
         assert_eq!(trial.timings[0], sample_timing(0));
         assert_eq!(trial.events.len(), 1);
+        assert_eq!(trial.sent[4], sample_sent(4));
+        assert_eq!(trial.cmd_vel.len(), 50);
+        assert_eq!(trial.cmd_vel[0].linear[0], sample_sent(0).v);
         assert_eq!(trial.cmd_vel[0].angular[2], 0.1 + 0.2);
         assert_eq!(trial.tf[0][0].child_frame_id, "jackal");
         let onav = &trial.metadata["onav"];
@@ -649,15 +767,36 @@ mod tests {
         assert_eq!(trial.attachments[0].name, "sim.toml");
         assert_eq!(trial.attachments[0].data, std::fs::read(&cfg).unwrap());
 
+        // Log times are the payload stamps moved to Unix time by the trial's one offset,
+        // recorded with how it was measured and the clock's state.
+        let offset: i64 = onav["clock_offset_ns"].parse().unwrap();
+        let start_unix: u64 = onav["start_unix_ns"].parse().unwrap();
+        let start_mono: u64 = onav["start_monotonic_ns"].parse().unwrap();
+        assert_eq!(offset, start_unix as i64 - start_mono as i64);
+        assert!(onav["clock_offset_gap_ns"].parse::<u64>().unwrap() < 1_000_000);
+        assert_eq!(onav["log_time"], "unix");
+        for key in [
+            "clock_sync",
+            "clock_sync_status",
+            "clock_est_error_us",
+            "clock_sync_daemon",
+        ] {
+            assert!(!onav[key].is_empty(), "{key}");
+        }
+        let wall = |mono: u64| mono.checked_add_signed(offset).unwrap();
+        assert_eq!(
+            trial.tf[0][0].sec as u64,
+            wall(sample_frame(0).publish_time_ns) / 1_000_000_000
+        );
         // The streaming reader agrees, in file order, with MCAP header fields filled.
         let mut reader = TrialReader::open(&summary.path, Select::ALL).unwrap();
         let first = reader.next().unwrap().unwrap();
         assert_eq!(first.channel, Channel::MocapFrames);
-        assert_eq!(first.log_time, sample_frame(0).publish_time_ns);
+        assert_eq!(first.log_time, wall(sample_frame(0).publish_time_ns));
         assert_eq!(first.publish_time, first.log_time);
-        assert_eq!(reader.by_ref().count(), 50 * 6 + 1 - 1);
+        assert_eq!(reader.by_ref().count(), 50 * 7 + 1 - 1);
         assert!(reader.recovery().complete);
-        assert_eq!(reader.recovery().messages(), 301);
+        assert_eq!(reader.recovery().messages(), 351);
     }
 
     #[test]

@@ -310,7 +310,7 @@ impl Resim {
             Sample::Mocap(f) => self.frames.push_back(f),
             Sample::Cmd(c) => self.cmds.push_back(c),
             Sample::State(s) => self.states.push_back(s),
-            Sample::Timing(_) | Sample::Event(_) => {}
+            Sample::Timing(_) | Sample::Event(_) | Sample::Sent(_) => {}
         }
     }
 
