@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The README's test command: makes the Python venv with the independent MCAP readers
-# (and the DDS peer), runs every test of the workspace, and fails if the run left iceoryx2
-# files behind (in /dev/shm or /tmp/iceoryx2: counted before and after).
+# (and the DDS peer), installs Foxglove's own MCAP reader (Node 20 and npm: tests/node, pinned
+# by its package-lock.json), runs every test of the workspace, and fails if the run left
+# iceoryx2 files behind (in /dev/shm or /tmp/iceoryx2: counted before and after).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv="${ONAV_VENV:-$PWD/.venv}"
@@ -12,6 +13,11 @@ if ! cmp -s scripts/requirements-test.txt "$venv/.onav-requirements"; then
   cp scripts/requirements-test.txt "$venv/.onav-requirements"
 fi
 export ONAV_PYTHON="$venv/bin/python"
+# Foxglove's reader (@mcap/core) and decoder, exactly as locked; again when the lock changed.
+if ! cmp -s tests/node/package-lock.json tests/node/node_modules/.onav-lock; then
+  (cd tests/node && npm ci --no-audit --no-fund --loglevel=error)
+  cp tests/node/package-lock.json tests/node/node_modules/.onav-lock
+fi
 
 # What iceoryx2 keeps on this host (its shared memory in /dev/shm, its records under
 # /tmp/iceoryx2), by path, except the two record folders iceoryx2 makes once for everyone.

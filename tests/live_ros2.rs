@@ -1,6 +1,8 @@
 //! The stack drives a ROS 2 robot with no ROS install: `onav run` on the sim lab with the ROS 2 drive
 //! enabled, and a DDS peer we did not write (Python `cyclonedds`, the IDL types ROS 2 generates) in the
-//! same loopback-only network namespace receives the commands the log says the loop sent.
+//! same loopback-only network namespace receives exactly what the log says the robot was sent: the
+//! logged `/cmd_vel` (from the drive's `onav/robot/sent`) and the peer's stream match one message for
+//! one, values bit for bit, keep-alives and the final zero included.
 
 mod common;
 
@@ -9,14 +11,18 @@ use onav_proc::{Output, Process, Spec};
 use serde_json::Value;
 use std::time::Duration;
 
-/// What the peer received: (linear.x, angular.z, every field zero, frame_id).
-type Twist = (f64, f64, bool, Option<String>);
+/// What the peer received: (linear.x, angular.z, every other field zero, frame_id, header
+/// stamp in Unix ns for a TwistStamped).
+type Twist = (f64, f64, bool, Option<String>, Option<u64>);
 
-fn run_trial_with_peer(
-    test: &str,
-    message: &str,
-    namespace: &str,
-) -> (Vec<Twist>, Vec<(f64, f64)>) {
+/// What the log says was sent: `/cmd_vel` (linear.x, angular.z, every other field zero) and
+/// `/onav/robot/sent` (why code, header stamp), one for one.
+struct Logged {
+    cmd_vel: Vec<(f64, f64, bool)>,
+    sent: Vec<(u64, u64)>,
+}
+
+fn run_trial_with_peer(test: &str, message: &str, namespace: &str) -> (Vec<Twist>, Logged) {
     let topic = if namespace.is_empty() {
         "rt/cmd_vel".to_string()
     } else {
@@ -46,7 +52,9 @@ fn run_trial_with_peer(
                 .join("configs/scenarios/head-on.toml")
                 .to_string_lossy(),
         )
-        .replace("message = \"Twist\"", &format!("message = \"{message}\""));
+        .replace("message = \"Twist\"", &format!("message = \"{message}\""))
+        // A least stream rate above the loop's 100 Hz: keep-alives between the loop's commands.
+        .replace("# rate_hz = 100 ", "rate_hz = 150 ");
     if !namespace.is_empty() {
         text = text.replace(
             "# namespace = \"j100_0000\"",
@@ -67,11 +75,15 @@ fn run_trial_with_peer(
         if v["event"] == "twist" {
             let bits = |k: &str, i: usize| f64::from_bits(v[k][i].as_u64().expect("bits"));
             let zero = (0..3).all(|i| bits("linear", i) == 0.0 && bits("angular", i) == 0.0);
+            let stamp = v["sec"]
+                .as_u64()
+                .map(|sec| sec * 1_000_000_000 + v["nanosec"].as_u64().expect("nanosec"));
             twists.push((
                 bits("linear", 0),
                 bits("angular", 2),
                 zero,
                 v["frame_id"].as_str().map(String::from),
+                stamp,
             ));
         }
     }
@@ -81,46 +93,107 @@ fn run_trial_with_peer(
     assert_eq!(files.len(), 1, "{files:?}");
     let report = read_mcap_with_python(&files[0], &["--all"]);
     let parse = |v: &Value| -> f64 { v.as_str().expect("repr").parse().expect("float") };
-    let commands: Vec<(f64, f64)> = report["channels"]["/onav/robot/cmd"]["messages"]
-        .as_array()
-        .expect("commands")
+    let messages = |topic: &str| {
+        report["channels"][topic]["messages"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{topic} in the log"))
+            .clone()
+    };
+    let cmd_vel = messages("/cmd_vel")
         .iter()
-        .map(|c| (parse(&c["v"]), parse(&c["omega"])))
+        .map(|t| {
+            let others = [
+                &t["linear"]["y"],
+                &t["linear"]["z"],
+                &t["angular"]["x"],
+                &t["angular"]["y"],
+            ];
+            (
+                parse(&t["linear"]["x"]),
+                parse(&t["angular"]["z"]),
+                others.iter().all(|v| parse(v) == 0.0),
+            )
+        })
         .collect();
-    (twists, commands)
+    let sent = messages("/onav/robot/sent")
+        .iter()
+        .map(|s| {
+            (
+                s["why"].as_u64().expect("why"),
+                s["header_stamp_ns"].as_u64().expect("stamp"),
+            )
+        })
+        .collect();
+    (twists, Logged { cmd_vel, sent })
 }
 
-fn check(twists: &[Twist], commands: &[(f64, f64)]) {
+fn check(twists: &[Twist], logged: &Logged) {
+    use onav_bus::SentWhy;
     assert!(!twists.is_empty(), "the peer received nothing");
-    // Every moving twist is a logged command, bit for bit, in the logged order.
-    let mut next = 0;
-    let mut matched = 0;
-    for (v, omega, zero, _) in twists {
-        if *zero {
-            continue;
-        }
-        let found = commands[next..]
-            .iter()
-            .position(|(cv, co)| cv.to_bits() == v.to_bits() && co.to_bits() == omega.to_bits())
-            .unwrap_or_else(|| {
-                panic!("twist ({v}, {omega}) is not a logged command after #{next}")
-            });
-        next += found;
-        matched += 1;
-    }
-    // The robot heard the loop: most of its moving commands reached the peer (the drive sends
-    // the newest at each of its ticks, so one it took over may be skipped, never a stretch).
-    let moving = commands
-        .iter()
-        .filter(|(v, o)| *v != 0.0 || *o != 0.0)
-        .count();
-    assert!(
-        matched as f64 >= 0.8 * moving as f64,
-        "{matched} of {moving} moving commands reached the peer"
+    assert_eq!(
+        logged.cmd_vel.len(),
+        logged.sent.len(),
+        "/cmd_vel is /onav/robot/sent"
     );
-    // The robot is left with zero: the last thing it heard.
+    // The peer hears everything the drive wrote once it matched: its stream is the logged
+    // /cmd_vel's last messages, one for one, bit for bit. Only what the drive wrote before
+    // discovery matched the peer is missing, and that is all zeros (the loop holds before the
+    // trial starts).
+    let n = twists.len();
+    assert!(
+        n <= logged.cmd_vel.len(),
+        "{n} received, {} logged",
+        logged.cmd_vel.len()
+    );
+    let missed = logged.cmd_vel.len() - n;
+    let tail = &logged.cmd_vel[missed..];
+    for (i, (twist, (v, omega, rest_zero))) in twists.iter().zip(tail).enumerate() {
+        assert!(
+            twist.0.to_bits() == v.to_bits() && twist.1.to_bits() == omega.to_bits(),
+            "message {i} of the peer ({}, {}) is not logged /cmd_vel #{} ({v}, {omega})",
+            twist.0,
+            twist.1,
+            missed + i
+        );
+        assert!(*rest_zero, "only linear.x and angular.z move");
+        if let Some(stamp) = twist.4 {
+            assert_eq!(
+                stamp,
+                logged.sent[missed + i].1,
+                "header stamp of message {i}"
+            );
+        }
+    }
+    assert!(
+        logged.cmd_vel[..missed]
+            .iter()
+            .all(|(v, o, _)| *v == 0.0 && *o == 0.0),
+        "the peer missed a moving command ({missed} missed)"
+    );
+    assert!(
+        missed < n / 4,
+        "{missed} missed of {}",
+        logged.cmd_vel.len()
+    );
+    let whys = |why: SentWhy| logged.sent.iter().filter(|s| s.0 == why as u64).count();
+    let (stream, keep_alive) = (whys(SentWhy::Stream), whys(SentWhy::KeepAlive));
+    println!(
+        "{n} twists received, {} logged ({missed} before the peer matched): {stream} stream, {keep_alive} keep-alive, {} zero on shutdown",
+        logged.cmd_vel.len(),
+        whys(SentWhy::ZeroOnShutdown)
+    );
+    assert!(
+        stream > 100 && keep_alive > 0,
+        "{stream} stream, {keep_alive} keep-alives"
+    );
+    // The robot is left with zero, the drive's shutdown zero: the last thing it heard, and the
+    // last thing logged.
     let last = twists.last().expect("a twist");
     assert!(last.2, "the last twist is zero: {last:?}");
+    assert_eq!(
+        logged.sent.last().map(|s| s.0),
+        Some(SentWhy::ZeroOnShutdown as u64)
+    );
 }
 
 #[test]
@@ -129,8 +202,12 @@ fn the_ros2_drive_streams_the_logged_commands_as_twist_on_cmd_vel() {
         return;
     }
     let _stack = stack_lock();
-    let (twists, commands) = run_trial_with_peer("ros2twist", "Twist", "");
-    check(&twists, &commands);
+    let (twists, logged) = run_trial_with_peer("ros2twist", "Twist", "");
+    check(&twists, &logged);
+    assert!(
+        twists.iter().all(|t| t.4.is_none()),
+        "a Twist has no header"
+    );
 }
 
 #[test]
@@ -139,8 +216,12 @@ fn the_ros2_drive_speaks_twist_stamped_under_the_robot_namespace() {
         return;
     }
     let _stack = stack_lock();
-    let (twists, commands) = run_trial_with_peer("ros2stamped", "TwistStamped", "j100_0000");
-    check(&twists, &commands);
+    let (twists, logged) = run_trial_with_peer("ros2stamped", "TwistStamped", "j100_0000");
+    check(&twists, &logged);
+    // The stamps are Unix time (after 2020), as the robot's own clock reads.
+    assert!(twists
+        .iter()
+        .all(|t| t.4.is_some_and(|s| s > 1_577_836_800_000_000_000)));
     assert!(
         twists.iter().all(|t| t.3.as_deref() == Some("base_link")),
         "frame_id base_link"

@@ -3,6 +3,9 @@
 //! `resim` reproduces every tick bit for bit; a copy with one pose moved by 1 mm diverges at the
 //! tick that used it; a truncated copy re-simulates what its closed chunks hold and says so;
 //! `bench` at 1 kHz with the logger on writes its full report, and its own log re-simulates.
+//! The same trial is stamped in Unix time from its first message, and Foxglove's own reader
+//! (`@mcap/core`) decodes it whole and cut at 1,000 random bytes. A file in the format of before
+//! (monotonic log times, tests/data) still re-simulates and benches.
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -21,14 +24,160 @@ use std::sync::OnceLock;
 /// target tmp dir (made afresh by each run, so nothing piles up in /tmp). Recorded under the
 /// stack lock: call it before taking the lock yourself.
 fn trial() -> &'static PathBuf {
-    static TRIAL: OnceLock<PathBuf> = OnceLock::new();
+    &recorded().0
+}
+
+/// The recorded trial, and the wall clock (Unix ns) just before and just after the stack ran.
+fn recorded() -> &'static (PathBuf, u64, u64) {
+    static TRIAL: OnceLock<(PathBuf, u64, u64)> = OnceLock::new();
     TRIAL.get_or_init(|| {
         let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay_live_trial");
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let _stack = stack_lock();
-        record_live_trial(&dir, "livetrial")
+        let before = onav_bus::clock::realtime_ns();
+        let path = record_live_trial(&dir, "livetrial");
+        (path, before, onav_bus::clock::realtime_ns())
     })
+}
+
+/// The file of the format before log times moved to the wall clock (CLOCK_MONOTONIC log
+/// times; /cmd_vel derived from the loop's commands), recorded by the stack of then: a 2 s
+/// head-on trial.
+fn old_format_file() -> PathBuf {
+    root().join("tests/data/old-format-head-on.mcap")
+}
+
+#[test]
+fn a_new_trial_is_stamped_in_unix_time_from_its_first_message() {
+    let (path, before, after) = recorded();
+    let head = onav_logger::TrialHead::read(path).unwrap();
+    assert!(head.log_time_is_unix());
+    let onav = head.onav().unwrap();
+    let start: u64 = onav["start_unix_ns"].parse().unwrap();
+    assert!(
+        *before <= start && start <= *after,
+        "{before} {start} {after}"
+    );
+    let offset: i64 = onav["clock_offset_ns"].parse().unwrap();
+    assert!(onav["clock_offset_gap_ns"].parse::<u64>().unwrap() < 1_000_000);
+    for key in ["clock_sync", "clock_est_error_us", "clock_sync_daemon"] {
+        assert!(onav.contains_key(key), "{key}: {onav:?}");
+    }
+    let mut reader = TrialReader::open(path, Select::ALL).unwrap();
+    let first = reader.next().unwrap().unwrap();
+    assert!(
+        first.log_time.abs_diff(start) < 1_000_000_000,
+        "first log time {} vs the wall clock at start {start}",
+        first.log_time
+    );
+    // Every log time is its payload's monotonic stamp plus the one offset: no step inside
+    // the trial; /tf header stamps are the same Unix time.
+    let mut frames = 0;
+    for m in reader.by_ref().map(Result::unwrap) {
+        match &m.message {
+            onav_logger::LoggedMessage::Mocap(f) => {
+                frames += 1;
+                assert_eq!(
+                    m.log_time,
+                    f.publish_time_ns.checked_add_signed(offset).unwrap()
+                );
+            }
+            onav_logger::LoggedMessage::Tf(tf) if !tf.is_empty() => {
+                let stamp = tf[0].sec as u64 * 1_000_000_000 + u64::from(tf[0].nanosec);
+                assert_eq!(stamp, m.log_time);
+            }
+            _ => assert_eq!(m.publish_time, m.log_time),
+        }
+    }
+    assert!(frames > 300, "{frames}");
+    assert!(reader.recovery().complete);
+}
+
+#[test]
+fn foxglove_reads_the_trial_whole_and_cut_at_1000_random_bytes() {
+    let path = trial();
+    let bytes = std::fs::read(path).unwrap();
+    let chunks = whole_chunks(&bytes);
+    let total: u64 = chunks.iter().map(|(_, n)| n).sum();
+    let whole = &foxglove_stream(path, None)[0];
+    assert_eq!(whole["error"], serde_json::Value::Null, "{whole}");
+    assert_eq!(whole["done"], true, "{whole}");
+    assert_eq!(whole["messages"], total, "{whole}");
+    assert_eq!(whole["decoded"], total, "{whole}");
+    for topic in ["/tf", "/cmd_vel", "/onav/robot/sent", "/onav/control/state"] {
+        assert!(
+            whole["topics"][topic].as_u64().unwrap() > 0,
+            "{topic}: {whole}"
+        );
+    }
+    // 1,000 cuts at random bytes (seeded): each reads, with no error, exactly the messages of
+    // the chunks that closed before the cut.
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    let cuts: Vec<u64> = (0..1000)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x % bytes.len() as u64
+        })
+        .collect();
+    let reports = foxglove_stream(path, Some(&cuts));
+    assert_eq!(reports.len(), cuts.len());
+    let mut partial = 0;
+    for (cut, report) in cuts.iter().zip(&reports) {
+        assert_eq!(
+            report["error"],
+            serde_json::Value::Null,
+            "cut at {cut}: {report}"
+        );
+        let want = messages_before(&chunks, *cut);
+        assert_eq!(report["messages"], want, "cut at {cut}: {report}");
+        assert_eq!(report["decoded"], want, "cut at {cut}: {report}");
+        partial += u64::from(want > 0 && want < total);
+    }
+    assert!(
+        partial > 900,
+        "{partial} of the cuts fall inside the messages"
+    );
+    // Our reader agrees on a cut in the middle.
+    let cut = cuts[0] as usize;
+    let ours = TrialReader::new(&bytes[..cut], Select::ALL).count() as u64;
+    assert_eq!(ours, messages_before(&chunks, cut as u64));
+}
+
+#[test]
+fn an_old_format_file_still_resims_and_benches() {
+    let old = old_format_file();
+    let head = onav_logger::TrialHead::read(&old).unwrap();
+    assert!(
+        !head.log_time_is_unix(),
+        "the old format: monotonic log times"
+    );
+    let out = replay(&["resim", old.to_str().unwrap()], &[]);
+    let text = stdout(&out);
+    assert!(out.status.success(), "{text}{}", out.stderr);
+    assert!(text.contains("identical: 200 ticks"), "{text}");
+    let _stack = stack_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("bench");
+    let out = replay(
+        &[
+            "bench",
+            old.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--rate-hz",
+            "500",
+            "--duration",
+            "1",
+        ],
+        &[],
+    );
+    assert!(out.status.success(), "{}{}", stdout(&out), out.stderr);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("report.json")).unwrap()).unwrap();
+    assert!(report["hop"]["count"].as_u64().unwrap() > 0, "{report}");
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! `onav-replay recover` on the file of a real `onav-logger` killed with SIGKILL mid-trial: every
 //! message of the closed chunks comes back, and the copy opens in Python mcap's seeking reader
-//! (which refuses the crashed original). Also: play of ETH/UCY-style and scenario humans.
+//! (which refuses the crashed original); and Foxglove's own streaming reader (`@mcap/core`)
+//! reads the crashed file as it is, to its last closed chunk, with no error, also when the
+//! kill lands while the logger writes. Also: play of ETH/UCY-style and scenario humans.
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -9,7 +11,10 @@ mod replay_support;
 use common::*;
 use onav_bus::ipc::Bus;
 use onav_bus::TrialEventKind;
-use onav_bus::{Body, DriveCommand, MocapFrame, NavState, Origin, TickTiming, TrialEvent};
+use onav_bus::{
+    Actuator, Body, DriveCommand, MocapFrame, NavState, Origin, SentCommand, SentWhy, TickTiming,
+    TrialEvent,
+};
 use onav_logger::schema::Channel;
 use onav_logger::{Select, TrialReader};
 use onav_proc::{Output, Process, Spec};
@@ -48,6 +53,7 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
     let mut cmds = bus.cmd_publisher().unwrap();
     let mut states = bus.state_publisher().unwrap();
     let mut timings = bus.timing_publisher().unwrap();
+    let mut sent = bus.sent_publisher().unwrap();
     events
         .publish(&mut TrialEvent::new(
             TrialEventKind::Start,
@@ -86,6 +92,9 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
                 ..TickTiming::default()
             })
             .unwrap();
+        let mut velocity = SentCommand::new(Actuator::Ros2Twist, SentWhy::Stream, 0.5, -0.25);
+        velocity.stamp_ns = onav_bus::monotonic_ns();
+        sent.publish(&mut velocity).unwrap();
         // A publisher's pace (about 1 kHz), not a synchronisation.
         let next = start + Duration::from_millis(k + 1);
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
@@ -107,6 +116,20 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
     logger.kill().unwrap();
     drop(Bus::open_with_prefix("replay-kill-cleanup", prefix.as_str()).unwrap());
 
+    // Foxglove's own reader streams the crashed file as it is: every message, no error.
+    let bytes = std::fs::read(&file).unwrap();
+    let chunks = whole_chunks(&bytes);
+    let report = &foxglove_stream(&file, None)[0];
+    assert_eq!(report["error"], serde_json::Value::Null, "{report}");
+    assert_eq!(report["done"], false, "no footer: {report}");
+    assert_eq!(
+        report["messages"],
+        messages_before(&chunks, bytes.len() as u64)
+    );
+    for topic in ["/onav/control/state", "/onav/robot/sent", "/cmd_vel", "/tf"] {
+        assert_eq!(report["topics"][topic], N, "{topic}: {report}");
+    }
+
     let fixed = dir.path().join("fixed.mcap");
     let out = replay(
         &[
@@ -125,6 +148,7 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
         "/onav/robot/cmd",
         "/onav/control/state",
         "/onav/control/timing",
+        "/onav/robot/sent",
         "/tf",
         "/cmd_vel",
     ] {
@@ -139,6 +163,7 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
         "/onav/robot/cmd",
         "/onav/control/state",
         "/onav/control/timing",
+        "/onav/robot/sent",
         "/tf",
         "/cmd_vel",
     ] {
@@ -146,6 +171,85 @@ fn recover_brings_back_every_closed_chunk_of_a_logger_killed_with_sigkill() {
         assert_eq!(py["summary"][topic], N, "{topic}: {py}");
     }
     assert_eq!(py["decoded"]["/onav/trial/events"], 1, "{py}");
+}
+
+#[test]
+fn a_logger_killed_while_it_writes_leaves_a_file_foxglove_streams_to_its_last_chunk() {
+    let _stack = stack_lock();
+    let prefix = Prefix::unique("kill9mid");
+    let dir = tempfile::tempdir().unwrap();
+    // Three kills at different moments of a stream of 32-body frames at about 2 kHz, with
+    // 4 KiB chunks and a 5 ms flush: the logger closes and writes chunks all the time.
+    for (round, after_ms) in [150u64, 333, 517].into_iter().enumerate() {
+        let out = dir.path().join(format!("round{round}"));
+        std::fs::create_dir_all(&out).unwrap();
+        let mut logger = Process::spawn(
+            &Spec::new("logger", bin("onav-logger"))
+                .env("ONAV_IOX_PREFIX", prefix.as_str())
+                .args([
+                    "--out",
+                    out.to_str().unwrap(),
+                    "--name",
+                    "killed",
+                    "--flush-ms",
+                    "5",
+                    "--chunk-kib",
+                    "4",
+                ])
+                .stdout(Output::keep()),
+        )
+        .unwrap();
+        logger.wait_ready(WAIT).unwrap();
+        let file = mcaps_in(&out)
+            .pop()
+            .expect("the trial file exists at READY");
+        let bus = Bus::open_with_prefix("replay-kill-mid", prefix.as_str()).unwrap();
+        let mut mocap = bus.mocap_publisher().unwrap();
+        let mut sent = bus.sent_publisher().unwrap();
+        let start = Instant::now();
+        let mut k = 0u64;
+        while start.elapsed() < Duration::from_millis(after_ms) {
+            let mut f = MocapFrame::EMPTY;
+            f.frame_number = k;
+            for b in 0..32 {
+                f.push(Body::tracked(
+                    b,
+                    &format!("body_{b}"),
+                    [k as f64 * 1e-3, b as f64, 0.0],
+                    [1.0, 0.0, 0.0, 0.0],
+                ));
+            }
+            mocap.publish(&mut f).unwrap();
+            let mut v = SentCommand::new(Actuator::Sim, SentWhy::Stream, 1.0 / 3.0, 0.1);
+            v.stamp_ns = onav_bus::monotonic_ns();
+            sent.publish(&mut v).unwrap();
+            k += 1;
+            // A publisher's pace (about 2 kHz), not a synchronisation.
+            let next = start + Duration::from_micros(k * 500);
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        }
+        // Killed while frames still arrive and chunks are being written.
+        logger.kill().unwrap();
+        drop(mocap);
+        drop(sent);
+        drop(bus);
+        drop(Bus::open_with_prefix("replay-kill-cleanup", prefix.as_str()).unwrap());
+        let bytes = std::fs::read(&file).unwrap();
+        let chunks = whole_chunks(&bytes);
+        let want = messages_before(&chunks, bytes.len() as u64);
+        assert!(want > 0, "round {round}: nothing closed in {after_ms} ms");
+        let report = &foxglove_stream(&file, None)[0];
+        assert_eq!(
+            report["error"],
+            serde_json::Value::Null,
+            "round {round}: {report}"
+        );
+        assert_eq!(report["messages"], want, "round {round}: {report}");
+        assert_eq!(report["decoded"], want, "round {round}: {report}");
+        // Ours agrees.
+        let ours = TrialReader::open(&file, Select::ALL).unwrap().count() as u64;
+        assert_eq!(ours, want, "round {round}");
+    }
 }
 
 /// Plays a source at full speed into a subscriber of this test (drained while it plays);

@@ -24,6 +24,7 @@ fn write_trial(dir: &Path, ticks: u64, options: &WriterOptions) -> std::path::Pa
         w.write(&state(seq)).unwrap();
         w.write(&cmd(seq)).unwrap();
         w.write(&timing(seq)).unwrap();
+        w.write(&sent(seq)).unwrap();
         w.maybe_flush(T0 + seq * 10_000_000).unwrap();
     }
     w.write(&event(1, TrialEventKind::Stop, Origin::Loop, "done"))
@@ -43,6 +44,7 @@ fn python_decodes_every_channel_of_a_finished_trial() {
         ("/onav/robot/cmd", 300),
         ("/onav/control/timing", 300),
         ("/onav/trial/events", 2),
+        ("/onav/robot/sent", 300),
         ("/cmd_vel", 300),
         ("/tf", 300),
     ] {
@@ -78,15 +80,27 @@ fn python_decodes_every_channel_of_a_finished_trial() {
         (0.1f64 + 0.2).to_bits()
     );
     assert_eq!(f64_of(&t["linear"]["y"]), 0.0);
-    // TFMessage: one transform per body, child frame = body name, stamp = publish time.
+    // Log times: the payloads' stamps plus the trial's one offset, Unix time.
+    let offset: i64 = r["metadata"]["onav"]["clock_offset_ns"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(r["log_time_offset"], offset);
+    assert!(
+        offset > 1_577_836_800_000_000_000,
+        "Unix time after 2020: {offset}"
+    );
+    // TFMessage: one transform per body, child frame = body name, stamp = publish time (Unix).
     let tf = &ch["/tf"]["first"]["transforms"];
     assert_eq!(ch["/tf"]["schema"], "tf2_msgs/msg/TFMessage");
     assert_eq!(tf.as_array().unwrap().len(), 2);
     assert_eq!(tf[0]["child_frame_id"], "jackal");
     assert_eq!(tf[1]["child_frame_id"], "human_1");
     assert_eq!(tf[0]["header"]["frame_id"], "world");
-    assert_eq!(tf[0]["header"]["stamp"]["sec"], 7);
-    assert_eq!(tf[0]["header"]["stamp"]["nanosec"], 20_000);
+    let stamp = frame(0).publish_time_ns.checked_add_signed(offset).unwrap();
+    assert_eq!(tf[0]["header"]["stamp"]["sec"], stamp / 1_000_000_000);
+    assert_eq!(tf[0]["header"]["stamp"]["nanosec"], stamp % 1_000_000_000);
     assert_eq!(
         f64_of(&tf[0]["transform"]["translation"]["x"]).to_bits(),
         (0.1f64 + 0.2).to_bits()
@@ -103,6 +117,16 @@ fn python_decodes_every_channel_of_a_finished_trial() {
     );
     assert_eq!(f["bodies"][0]["quat"].as_array().unwrap().len(), 4);
     // DriveCommand, TickTiming, TrialEvent: every field.
+    let sc = &ch["/onav/robot/sent"]["first"];
+    assert_eq!(
+        ch["/onav/robot/sent"]["schema"],
+        "onav_msgs/msg/SentCommand"
+    );
+    assert_eq!(
+        (sc["cmd_tick"].as_u64(), sc["why"].as_u64()),
+        (Some(0), Some(0))
+    );
+    assert_eq!(sc["actuator"], 1);
     let c = &ch["/onav/robot/cmd"]["first"];
     assert_eq!(c["input_frame_number"], 10_000);
     assert_eq!(c["reserved"], 0);

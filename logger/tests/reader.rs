@@ -1,6 +1,7 @@
 //! The one reader of trial files against what a crash leaves: a finished file read every way;
-//! the file of a writer process killed with SIGKILL while a chunk is open (the stream ends at
-//! the last closed chunk, the head is whole, recovery says so and rewrites it); and a finished
+//! the file of a writer process killed with SIGKILL while a chunk is open (the open chunk was
+//! never on disk: the file ends with the last closed chunk; the stream ends there, the head is
+//! whole, recovery says so and rewrites it); and a finished
 //! file cut at hundreds of byte offsets, every chunk boundary among them (never a panic, never
 //! an error before the cut, exactly the messages of the chunks wholly before it).
 
@@ -35,6 +36,7 @@ fn finished_trial(dir: &Path, ticks: u64, compression: Compression) -> PathBuf {
         w.write(&cmd(seq)).unwrap();
         w.write(&state(seq)).unwrap();
         w.write(&timing(seq)).unwrap();
+        w.write(&sent(seq)).unwrap();
     }
     w.finish().unwrap().path
 }
@@ -48,11 +50,12 @@ fn a_finished_file_reads_the_same_streamed_whole_and_by_its_head() {
     let recovery = reader.recovery().clone();
     assert!(recovery.complete, "{recovery}");
     assert_eq!(recovery.error, None);
-    assert_eq!(streamed.len(), 600);
-    assert_eq!(recovery.to_string(), "read 600 messages (file complete)");
+    assert_eq!(streamed.len(), 700);
+    assert_eq!(recovery.to_string(), "read 700 messages (file complete)");
     let trial = read_trial(&path).unwrap();
     assert!(trial.complete);
-    assert_eq!(trial.messages(), 600);
+    assert_eq!(trial.messages(), 700);
+    assert_eq!(trial.sent[42], sent(42));
     assert_eq!(trial.states[42], state(42));
     assert_eq!(trial.frames[99], frame(99));
     assert_eq!(&trial.metadata, reader.metadata());
@@ -69,8 +72,9 @@ fn a_finished_file_reads_the_same_streamed_whole_and_by_its_head() {
 
 /// The writer process of the SIGKILL test (run by it, as a child of the test binary): writes
 /// `ONAV_READER_CHILD_TICKS` states, flushes (the chunk closes), prints `FLUSHED <bytes>`,
-/// then writes as many again without flushing, more than the file's write buffer holds, so
-/// the open chunk is partly on disk; prints `OPEN` and waits to be killed.
+/// then writes as many again without flushing, more than the file's write buffer holds (a
+/// writer that streamed its open chunk to the file would have put part of it on disk);
+/// prints `OPEN` and waits to be killed.
 #[test]
 #[ignore = "the child process of the SIGKILL test"]
 fn child_writer_killed_mid_chunk() {
@@ -142,9 +146,9 @@ fn a_file_cut_by_sigkill_mid_chunk_streams_to_its_last_closed_chunk_and_recovers
     child.wait().unwrap();
     let flushed = flushed.expect("the child flushed");
     let len = std::fs::metadata(&file).unwrap().len();
-    assert!(
-        len > flushed + 64 * 1024,
-        "the open chunk is partly on disk: {len} bytes, {flushed} flushed"
+    assert_eq!(
+        len, flushed,
+        "the open chunk (more than the write buffer) is held whole in memory, none of it on disk"
     );
 
     // The stream: every state of the closed chunk, bit for bit, none of the open one.

@@ -281,3 +281,86 @@ pub fn in_loopback_netns(name: &str) -> bool {
     );
     false
 }
+
+/// Streams an MCAP file through Foxglove's own reader (tests/node/stream_mcap.mjs: @mcap/core's
+/// `McapStreamReader` and @foxglove/rosmsg2-serialization, installed by scripts/test.sh with
+/// `npm ci`): the whole file, or its first `cut` bytes for each of `cuts`. One JSON report per
+/// stream (see the script's header).
+pub fn foxglove_stream(path: &Path, cuts: Option<&[u64]>) -> Vec<serde_json::Value> {
+    let node_dir = root().join("tests/node");
+    assert!(
+        node_dir.join("node_modules/@mcap/core").exists(),
+        "Foxglove's reader is not installed: run scripts/test.sh (npm ci in tests/node)"
+    );
+    let mut command = std::process::Command::new("node");
+    command
+        .current_dir(&node_dir)
+        .arg(node_dir.join("stream_mcap.mjs"))
+        .arg(path);
+    let cuts_file = tempfile::NamedTempFile::new().expect("a cuts file");
+    if let Some(cuts) = cuts {
+        let text: String = cuts.iter().map(|c| format!("{c}\n")).collect();
+        std::fs::write(cuts_file.path(), text).expect("write the cuts");
+        command.arg("--cuts").arg(cuts_file.path());
+    }
+    let out = command
+        .output()
+        .expect("run node (Node 20 is on the machine)");
+    assert!(
+        out.status.success(),
+        "stream_mcap.mjs failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON report"))
+        .collect()
+}
+
+/// The chunk records of an MCAP file's bytes, in file order, read from the record framing (a
+/// chunk record cut short by the end of the bytes is left out): where each ends (the offset
+/// just past it) and how many messages it holds (decompressed with the `mcap` crate). Panics
+/// on a chunk whose length is the placeholder a writer puts down before it knows the length
+/// (all `ff` bytes): what a file written with seeking leaves after a crash.
+pub fn whole_chunks(bytes: &[u8]) -> Vec<(u64, u64)> {
+    use mcap::records::{op, Record};
+    let mut out = Vec::new();
+    let mut at = 8usize;
+    while at + 9 <= bytes.len() {
+        let opcode = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().expect("8 bytes"));
+        assert!(
+            !(opcode == op::CHUNK && len == u64::MAX),
+            "a chunk at byte {at} has the placeholder length (all ff)"
+        );
+        let Some(end) = (at as u64 + 9).checked_add(len) else {
+            break;
+        };
+        if end > bytes.len() as u64 {
+            break;
+        }
+        if opcode == op::CHUNK {
+            let body = &bytes[at + 9..end as usize];
+            let Ok(Record::Chunk { header, data }) = mcap::parse_record(opcode, body) else {
+                panic!("chunk at byte {at} does not parse")
+            };
+            let messages = mcap::read::ChunkReader::new(header, &data)
+                .expect("a known compression")
+                .filter(|r| matches!(r, Ok(Record::Message { .. })))
+                .count() as u64;
+            out.push((end, messages));
+        }
+        at = end as usize;
+    }
+    out
+}
+
+/// Messages in the chunks that end at or before `cut` (what a streaming reader can give of
+/// the file's first `cut` bytes).
+pub fn messages_before(chunks: &[(u64, u64)], cut: u64) -> u64 {
+    chunks
+        .iter()
+        .take_while(|(end, _)| *end <= cut)
+        .map(|(_, n)| n)
+        .sum()
+}

@@ -14,9 +14,14 @@ Usage: read_mcap.py FILE [--stream] [--all]
 Floats are printed as Python repr strings (shortest round-trip text) so the Rust side can
 compare bits exactly.
 
-Report: {"mode", "error", "channels": {topic: {"schema", "schema_encoding", "message_encoding",
-"count", "first", "last", "seq_gaps", "seq_restarts", "log_time_is_stamp", ["messages"]}},
-"metadata": {name: {k: v}}, "attachments": [{"name", "media_type", "size"}],
+"log_time_is_stamp": every message's log time (and publish time) is its payload's stamp plus
+"log_time_offset", one offset for the whole file and every channel (the file's
+`clock_offset_ns` metadata when it has it: Unix log times; 0 in files of before, whose log
+times were the monotonic stamps themselves; in stream mode, the offset of the first message).
+
+Report: {"mode", "error", "log_time_offset", "channels": {topic: {"schema", "schema_encoding",
+"message_encoding", "count", "first", "last", "seq_gaps", "seq_restarts", "log_time_is_stamp",
+["messages"]}}, "metadata": {name: {k: v}}, "attachments": [{"name", "media_type", "size"}],
 "summary_counts": {topic: n}}
 """
 
@@ -33,6 +38,7 @@ STAMP_FIELD = {
     "onav_msgs/msg/NavState": "stamp_ns",
     "onav_msgs/msg/TickTiming": "publish_ns",
     "onav_msgs/msg/TrialEvent": "stamp_ns",
+    "onav_msgs/msg/SentCommand": "stamp_ns",
 }
 
 
@@ -70,8 +76,10 @@ def main(argv):
         "metadata": {},
         "attachments": [],
         "summary_counts": {},
+        "log_time_offset": None,
     }
     last_seq = {}
+    offsets = {}  # topic -> set of (log_time - stamp), and publish == log
     with open(path, "rb") as f:
         if stream:
             reader = NonSeekingReader(f, decoder_factories=[DecoderFactory()])
@@ -104,8 +112,9 @@ def main(argv):
                     entry.setdefault("messages", []).append(value)
                 stamp = STAMP_FIELD.get(entry["schema"])
                 if stamp is not None:
-                    if getattr(decoded, stamp) != message.log_time:
-                        entry["log_time_is_stamp"] = False
+                    offsets.setdefault(channel.topic, set()).add(
+                        message.log_time - getattr(decoded, stamp)
+                    )
                     if message.publish_time != message.log_time:
                         entry["log_time_is_stamp"] = False
                     key = (channel.topic, getattr(decoded, "origin", 0))
@@ -135,6 +144,17 @@ def main(argv):
             if summary is not None and summary.statistics is not None:
                 for channel_id, n in summary.statistics.channel_message_counts.items():
                     report["summary_counts"][summary.channels[channel_id].topic] = n
+    onav = report["metadata"].get("onav", {})
+    if "clock_offset_ns" in onav:
+        offset = int(onav["clock_offset_ns"])
+    elif stream and offsets:
+        offset = min(min(v) for v in offsets.values())
+    else:
+        offset = 0
+    report["log_time_offset"] = offset
+    for topic, seen in offsets.items():
+        if seen != {offset}:
+            report["channels"][topic]["log_time_is_stamp"] = False
     json.dump(report, sys.stdout)
     print()
     return 0

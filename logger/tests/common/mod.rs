@@ -98,6 +98,20 @@ pub fn cmd(seq: u64) -> DriveCommand {
     }
 }
 
+/// What the drive sent for `cmd(seq)`: the same velocity, stamped when it was written.
+pub fn sent(seq: u64) -> onav_bus::SentCommand {
+    let mut s = onav_bus::SentCommand::new(
+        onav_bus::Actuator::Ros2Twist,
+        onav_bus::SentWhy::Stream,
+        0.75,
+        0.1 + 0.2,
+    )
+    .from_command(&cmd(seq));
+    s.seq = seq;
+    s.stamp_ns = T0 + seq * 10_000_000 + 99_000;
+    s
+}
+
 pub fn state(seq: u64) -> NavState {
     NavState {
         seq,
