@@ -177,7 +177,7 @@ fn check(twists: &[Twist], logged: &Logged) {
     );
     let whys = |why: SentWhy| logged.sent.iter().filter(|s| s.0 == why as u64).count();
     let (stream, keep_alive) = (whys(SentWhy::Stream), whys(SentWhy::KeepAlive));
-    println!(
+    eprintln!(
         "{n} twists received, {} logged ({missed} before the peer matched): {stream} stream, {keep_alive} keep-alive, {} zero on shutdown",
         logged.cmd_vel.len(),
         whys(SentWhy::ZeroOnShutdown)

@@ -57,6 +57,7 @@ fn publish_ticks(bus: &Bus, first: u64, ticks: u64) {
     let mut cmds = bus.cmd_publisher().unwrap();
     let mut states = bus.state_publisher().unwrap();
     let mut timings = bus.timing_publisher().unwrap();
+    let mut sents = bus.sent_publisher().unwrap();
     let start = Instant::now();
     for i in 0..ticks {
         let k = first + i;
@@ -66,6 +67,9 @@ fn publish_ticks(bus: &Bus, first: u64, ticks: u64) {
         let mut t = timing(k);
         t.publish_ns = monotonic_ns();
         timings.publish(&mut t).unwrap();
+        let mut v = sent(k);
+        v.stamp_ns = monotonic_ns();
+        sents.publish(&mut v).unwrap();
         let next = start + Duration::from_millis(i + 1);
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
     }
@@ -120,6 +124,7 @@ fn the_logger_records_two_trials_and_finishes_on_sigint() {
         "/onav/robot/cmd",
         "/onav/control/state",
         "/onav/control/timing",
+        "/onav/robot/sent",
         "/cmd_vel",
         "/tf",
     ] {

@@ -11,9 +11,12 @@
 //!
 //! Trials: the first file is created at start. A `TrialEvent` of kind Start keeps writing into
 //! a file that has not seen a Start yet, or else finishes the current file and opens a new
-//! one; a Stop is written and then finishes the file. Between a Stop and the next Start nothing
-//! is written (counted in [`RunReport::outside_trial`]). Events stamped before the logger
-//! started (a late subscriber's history) are written but change no trial.
+//! one. A Stop is written, and the file stays open for [`STOP_GRACE`] more (or until the next
+//! Start, or the logger's own stop), so what comes after the loop's stop is in it too: the
+//! actuator's keep-alives and its final zero (`onav/robot/sent`), the other processes' stop
+//! events. Then the file is finished. Between that and the next Start nothing is written
+//! (counted in [`RunReport::outside_trial`]). Events stamped before the logger started (a late
+//! subscriber's history) are written but change no trial.
 //!
 //! When `stop` becomes true (SIGINT/SIGTERM in the binary), the drain thread drains once more
 //! and closes the queue; the write thread writes what is queued, finishes the current file and
@@ -33,6 +36,11 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 pub use crate::options::DEFAULT_QUEUE_CAPACITY;
+
+/// How long a trial's file stays open after its Stop event: time for the actuator, stopped
+/// after the loop, to send and publish its final zero (the launcher stops the loop, then the
+/// drive, then the logger, which finishes the file at once).
+pub const STOP_GRACE: Duration = Duration::from_secs(2);
 
 /// What the logger process does.
 #[derive(Clone, Debug)]
@@ -325,6 +333,10 @@ fn write_thread(
         }
     };
 
+    // When the current trial's Stop was written (CLOCK_MONOTONIC ns), while its file stays
+    // open for the grace.
+    let mut stopping: Option<u64> = None;
+    let grace_ns = STOP_GRACE.as_nanos() as u64;
     loop {
         match rx.recv_timeout(tick) {
             Ok(sample) => {
@@ -334,11 +346,12 @@ fn write_thread(
                 };
                 match kind {
                     Some(TrialEventKind::Start) => {
-                        if started {
+                        if started || stopping.is_some() {
                             if let Some(w) = current.take() {
                                 finish(w, &mut trials);
                             }
                         }
+                        stopping = None;
                         if current.is_none() {
                             current = open();
                         }
@@ -348,10 +361,12 @@ fn write_thread(
                             None => outside[sample.channel().index()] += 1,
                         }
                     }
-                    Some(TrialEventKind::Stop) => match current.take() {
-                        Some(mut w) => {
-                            write(&mut w, &sample);
-                            finish(w, &mut trials);
+                    Some(TrialEventKind::Stop) => match current.as_mut() {
+                        Some(w) => {
+                            write(w, &sample);
+                            if stopping.is_none() {
+                                stopping = Some(onav_bus::monotonic_ns());
+                            }
                             started = false;
                         }
                         None => outside[sample.channel().index()] += 1,
@@ -365,8 +380,15 @@ fn write_thread(
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
+        let now = onav_bus::monotonic_ns();
+        if stopping.is_some_and(|at| now.saturating_sub(at) >= grace_ns) {
+            stopping = None;
+            if let Some(w) = current.take() {
+                finish(w, &mut trials);
+            }
+        }
         if let Some(w) = current.as_mut() {
-            if let Err(e) = w.maybe_flush(onav_bus::monotonic_ns()) {
+            if let Err(e) = w.maybe_flush(now) {
                 emit(LoggerEvent::WriteFailed(e));
             }
         }
