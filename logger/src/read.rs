@@ -447,8 +447,12 @@ struct Chunks {
     counts: [u64; Channel::COUNT],
     indexed: bool,
     wanted: bool,
-    /// The opened chunk.
-    open: Option<Pump<std::io::Cursor<Vec<u8>>>>,
+    /// The reader of opened chunks: one for the whole file (its decompressors are reused),
+    /// fed one chunk record at a time; `open` while it holds a chunk not yet read out.
+    inner: Option<LinearReader>,
+    open: bool,
+    /// How much of `bytes` the inner reader has taken.
+    fed: usize,
     /// What the outer pump gave after the waiting chunk, kept while the chunk is read.
     stash: Option<Stashed>,
     stash_bytes: Vec<u8>,
@@ -507,14 +511,8 @@ impl Chunks {
         self.waiting = false;
         if force || !self.indexed || self.wanted {
             self.opened += 1;
-            let bytes = std::mem::take(&mut self.bytes);
-            self.open = Some(Pump::new(
-                std::io::Cursor::new(bytes),
-                LinearReaderOptions::default()
-                    .with_skip_start_magic(true)
-                    .with_skip_end_magic(true)
-                    .with_prevalidate_chunk_crcs(true),
-            ));
+            self.open = true;
+            self.fed = 0;
             true
         } else {
             self.skipped += 1;
@@ -532,10 +530,36 @@ impl Chunks {
         self.stash = Some(Stashed::Record(opcode));
     }
 
-    /// The opened chunk is read: its buffer is kept for the next one.
-    fn close(&mut self) {
-        if let Some(pump) = self.open.take() {
-            self.bytes = pump.source.into_inner();
+    /// Hands the next record of the opened chunk to `take`; None once the chunk is read out
+    /// (the inner reader then waits, between records, for the next chunk).
+    fn next_record<T>(&mut self, take: impl FnOnce(u8, &[u8]) -> T) -> Option<Result<T, String>> {
+        let reader = self.inner.get_or_insert_with(|| {
+            LinearReader::new_with_options(
+                LinearReaderOptions::default()
+                    .with_skip_start_magic(true)
+                    .with_skip_end_magic(true)
+                    .with_prevalidate_chunk_crcs(true)
+                    .with_record_length_limit(RECORD_LENGTH_LIMIT),
+            )
+        });
+        loop {
+            match reader.next_event()? {
+                Err(e) => return Some(Err(e.to_string())),
+                Ok(LinearReadEvent::Record { opcode, data }) => {
+                    return Some(Ok(take(opcode, data)))
+                }
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let left = &self.bytes[self.fed..];
+                    if left.is_empty() {
+                        self.open = false;
+                        return None;
+                    }
+                    let n = need.min(left.len());
+                    reader.insert(n).copy_from_slice(&left[..n]);
+                    reader.notify_read(n);
+                    self.fed += n;
+                }
+            }
         }
     }
 }
@@ -620,9 +644,9 @@ impl<R: Read> TrialReader<R> {
                 pump, seen, chunks, ..
             } = self;
             // The records of an opened chunk first.
-            if let Some(open) = chunks.open.as_mut() {
-                match open.next_record(|opcode, data| take(seen, opcode, data, &mut out)) {
-                    None => chunks.close(),
+            if chunks.open {
+                match chunks.next_record(|opcode, data| take(seen, opcode, data, &mut out)) {
+                    None => {}
                     Some(Err(e)) | Some(Ok(Err(e))) => self.end(Some(e)),
                     Some(Ok(Ok(()))) => {}
                 }
