@@ -354,17 +354,8 @@ impl Seen {
         }
     }
 
-    /// One record; a message of a selected channel comes out in `out`, decoded (or as its
-    /// decode error).
-    fn message(
-        &mut self,
-        opcode: u8,
-        data: &[u8],
-        out: &mut Option<Result<ReadMessage, ReadError>>,
-    ) -> Result<(), String> {
-        let Some(m) = self.select(opcode, data)? else {
-            return Ok(());
-        };
+    /// A message of a selected channel, decoded into `out` (or its decode error).
+    fn message(&mut self, m: &Selected<'_>, out: &mut Option<Result<ReadMessage, ReadError>>) {
         let decoded = LoggedMessage::decode(m.channel, m.data).map(|message| ReadMessage {
             channel: m.channel,
             sequence: m.header.sequence,
@@ -372,34 +363,29 @@ impl Seen {
             publish_time: m.header.publish_time,
             message,
         });
-        *out = Some(self.decoded(&m, decoded));
-        Ok(())
+        *out = Some(self.decoded(m, decoded));
     }
 
-    /// One record; a bus payload of a selected channel comes out in `out`, decoded straight
-    /// into a [`Sample`] (a frame is 3 KB: no detour through [`ReadMessage`]); one that does
-    /// not decode is counted undecodable and skipped, `/tf` and `/cmd_vel` are counted and
-    /// skipped.
-    fn sample(&mut self, opcode: u8, data: &[u8], out: &mut Option<Sample>) -> Result<(), String> {
-        let Some(m) = self.select(opcode, data)? else {
-            return Ok(());
-        };
+    /// A bus payload of a selected channel, decoded straight into a [`Sample`] in `out` (a
+    /// frame is 3 KB: no detour through [`ReadMessage`]); one that does not decode is counted
+    /// undecodable and skipped, `/tf` and `/cmd_vel` are counted and skipped.
+    fn sample(&mut self, m: &Selected<'_>, out: &mut Option<Sample>) {
+        let m = m;
         match m.channel {
             Channel::MocapFrames => {
-                self.put(&m, MocapFrame::decode_cdr(m.data), Sample::Mocap, out)
+                self.put(m, MocapFrame::decode_cdr(m.data), Sample::Mocap, out)
             }
-            Channel::RobotCmd => self.put(&m, DriveCommand::decode_cdr(m.data), Sample::Cmd, out),
-            Channel::ControlState => self.put(&m, NavState::decode_cdr(m.data), Sample::State, out),
+            Channel::RobotCmd => self.put(m, DriveCommand::decode_cdr(m.data), Sample::Cmd, out),
+            Channel::ControlState => self.put(m, NavState::decode_cdr(m.data), Sample::State, out),
             Channel::ControlTiming => {
-                self.put(&m, TickTiming::decode_cdr(m.data), Sample::Timing, out)
+                self.put(m, TickTiming::decode_cdr(m.data), Sample::Timing, out)
             }
             Channel::TrialEvents => {
-                self.put(&m, TrialEvent::decode_cdr(m.data), Sample::Event, out)
+                self.put(m, TrialEvent::decode_cdr(m.data), Sample::Event, out)
             }
-            Channel::RobotSent => self.put(&m, SentCommand::decode_cdr(m.data), Sample::Sent, out),
+            Channel::RobotSent => self.put(m, SentCommand::decode_cdr(m.data), Sample::Sent, out),
             Channel::CmdVel | Channel::Tf => self.recovery.counts[m.channel.index()] += 1,
         }
-        Ok(())
     }
 
     /// Puts a decoded payload in `out` as a [`Sample`], counted, or counts it undecodable.
@@ -427,10 +413,55 @@ impl Seen {
 /// [module docs](self)). A message that fails to decode comes out as an error and the stream
 /// goes on; a file that breaks off ends the stream, and [`TrialReader::recovery`] says why.
 pub struct TrialReader<R: Read> {
-    pump: Pump<R>,
+    /// The file's records (None while another thread reads ahead: [`TrialReader::read_ahead`]).
+    pump: Option<Pump<R>>,
     seen: Seen,
     chunks: Chunks,
     done: bool,
+    ahead: Option<Ahead>,
+}
+
+/// Selected messages handed over by the read-ahead thread in one go: their channels, headers
+/// and CDR data, copied out of their chunks.
+#[derive(Default)]
+struct Batch {
+    data: Vec<u8>,
+    messages: Vec<(Channel, mcap::records::MessageHeader, std::ops::Range<usize>)>,
+}
+
+/// Messages per [`Batch`].
+const BATCH_MESSAGES: usize = 256;
+/// Batches the read-ahead thread may be ahead by.
+const BATCHES_AHEAD: usize = 4;
+
+impl Batch {
+    fn push(&mut self, m: &Selected<'_>) {
+        let at = self.data.len();
+        self.data.extend_from_slice(m.data);
+        self.messages.push((m.channel, m.header, at..self.data.len()));
+    }
+
+    fn clear(&mut self) {
+        self.data.clear();
+        self.messages.clear();
+    }
+}
+
+/// What the read-ahead thread sends.
+enum AheadItem {
+    Batch(Batch),
+    /// The stream ended: the thread's own bookkeeping (what it counted unselected, the
+    /// metadata, why it stopped) and its chunks skipped and opened.
+    Done(Box<(Seen, u64, u64)>),
+}
+
+/// The main thread's end of a read-ahead.
+struct Ahead {
+    rx: crossbeam_channel::Receiver<AheadItem>,
+    /// Batches read out, handed back for reuse.
+    back: crossbeam_channel::Sender<Batch>,
+    batch: Batch,
+    at: usize,
 }
 
 /// Chunks as the outer pump hands them over, whole and unopened: each waits until its message
@@ -585,10 +616,10 @@ impl<R: Read> TrialReader<R> {
             // Chunks come out of the file whole and unopened (a chunk cut short never comes
             // out); an opened one is decompressed whole and its CRC checked before its first
             // message comes out, so a chunk yields all its messages or none.
-            pump: Pump::new(
+            pump: Some(Pump::new(
                 source,
                 LinearReaderOptions::default().with_emit_chunks(true),
-            ),
+            )),
             chunks: Chunks::default(),
             seen: Seen {
                 select,
@@ -598,6 +629,7 @@ impl<R: Read> TrialReader<R> {
                 kept: Kept::default(),
             },
             done: false,
+            ahead: None,
         }
     }
 
@@ -625,24 +657,101 @@ impl<R: Read> TrialReader<R> {
     }
 }
 
+impl<R: Read + Send + 'static> TrialReader<R> {
+    /// The same stream, read ahead by a thread of its own: it reads the file, opens (and
+    /// decompresses) the chunks that hold selected channels and hands their selected messages
+    /// over in batches, while this thread decodes them and the caller uses them (resim runs
+    /// its ticks meanwhile). The messages, their order, the counts and the end are the same
+    /// as reading in this thread; the metadata and attachments are known once the stream has
+    /// ended.
+    pub fn read_ahead(mut self) -> Self {
+        let Some(pump) = self.pump.take() else {
+            return self;
+        };
+        let mut worker = TrialReader {
+            pump: Some(pump),
+            seen: Seen {
+                select: self.seen.select,
+                channels: Vec::new(),
+                recovery: Recovery::default(),
+                records: 0,
+                kept: Kept::default(),
+            },
+            chunks: Chunks::default(),
+            done: self.done,
+            ahead: None,
+        };
+        let (tx, rx) = crossbeam_channel::bounded(BATCHES_AHEAD);
+        let (back, returned) = crossbeam_channel::bounded::<Batch>(BATCHES_AHEAD + 2);
+        let spawned = std::thread::Builder::new()
+            .name("onav-read-ahead".to_owned())
+            .spawn(move || loop {
+                let mut batch = returned.try_recv().unwrap_or_default();
+                let full = worker.step(|_, m, out: &mut Option<()>| {
+                    batch.push(m);
+                    if batch.messages.len() >= BATCH_MESSAGES {
+                        *out = Some(());
+                    }
+                });
+                // The reader gone (dropped early): stop.
+                if !batch.messages.is_empty() && tx.send(AheadItem::Batch(batch)).is_err() {
+                    return;
+                }
+                if full.is_none() {
+                    let (skipped, opened) = worker.chunks_skipped_opened();
+                    let _ = tx.send(AheadItem::Done(Box::new((worker.seen, skipped, opened))));
+                    return;
+                }
+            });
+        match spawned {
+            Ok(_) => {
+                self.ahead = Some(Ahead {
+                    rx,
+                    back,
+                    batch: Batch::default(),
+                    at: 0,
+                });
+            }
+            // No thread to be had: this one reads, as without read-ahead. (The pump went into
+            // the closure that was not run; the stream ends with that said.)
+            Err(e) => self.end(Some(format!("cannot start the read-ahead thread: {e}"))),
+        }
+        self
+    }
+}
+
 impl<R: Read> TrialReader<R> {
     /// Chunks skipped unopened (none of their channels selected) and chunks opened, so far.
     pub fn chunks_skipped_opened(&self) -> (u64, u64) {
         (self.chunks.skipped, self.chunks.opened)
     }
 
-    /// Reads records until `take` puts something in its slot; None at the end of the stream.
-    /// (A slot, not a return value: a frame is 3 KB, and moving it up through the layers of
-    /// options and results for every record would copy it for every record.)
+    /// Reads records until `decode` puts something in its slot (it is handed each message of
+    /// a selected channel); None at the end of the stream. (A slot, not a return value: a
+    /// frame is 3 KB, and moving it up through the layers of options and results for every
+    /// record would copy it for every record.)
     fn step<T>(
         &mut self,
-        take: impl Fn(&mut Seen, u8, &[u8], &mut Option<T>) -> Result<(), String>,
+        mut decode: impl FnMut(&mut Seen, &Selected<'_>, &mut Option<T>),
     ) -> Option<T> {
         let mut out = None;
+        if self.ahead.is_some() {
+            return self.step_ahead(decode);
+        }
+        let mut take = |seen: &mut Seen, opcode: u8, data: &[u8], out: &mut Option<T>| {
+            if let Some(m) = seen.select(opcode, data)? {
+                decode(seen, &m, out);
+            }
+            Ok::<(), String>(())
+        };
         while !self.done {
             let TrialReader {
                 pump, seen, chunks, ..
             } = self;
+            let Some(pump) = pump.as_mut() else {
+                self.done = true;
+                break;
+            };
             // The records of an opened chunk first.
             if chunks.open {
                 match chunks.next_record(|opcode, data| take(seen, opcode, data, &mut out)) {
@@ -711,6 +820,60 @@ impl<R: Read> TrialReader<R> {
             }
             if out.is_some() {
                 return out;
+            }
+        }
+        None
+    }
+
+    /// [`TrialReader::step`] on the messages the read-ahead thread hands over.
+    fn step_ahead<T>(
+        &mut self,
+        mut decode: impl FnMut(&mut Seen, &Selected<'_>, &mut Option<T>),
+    ) -> Option<T> {
+        let mut out = None;
+        while !self.done {
+            let TrialReader { seen, ahead, .. } = self;
+            let Some(ahead) = ahead.as_mut() else {
+                break;
+            };
+            if let Some((channel, header, range)) = ahead.batch.messages.get(ahead.at) {
+                let m = Selected {
+                    channel: *channel,
+                    header: *header,
+                    data: &ahead.batch.data[range.clone()],
+                };
+                ahead.at += 1;
+                decode(seen, &m, &mut out);
+                if out.is_some() {
+                    return out;
+                }
+                continue;
+            }
+            let mut used = std::mem::take(&mut ahead.batch);
+            used.clear();
+            let _ = ahead.back.try_send(used);
+            match ahead.rx.recv() {
+                Ok(AheadItem::Batch(batch)) => {
+                    ahead.batch = batch;
+                    ahead.at = 0;
+                }
+                Ok(AheadItem::Done(done)) => {
+                    let (theirs, skipped, opened) = *done;
+                    let ours = &mut self.seen;
+                    for (n, m) in ours.recovery.counts.iter_mut().zip(theirs.recovery.counts) {
+                        *n += m;
+                    }
+                    ours.recovery.foreign += theirs.recovery.foreign;
+                    ours.recovery.undecodable += theirs.recovery.undecodable;
+                    ours.recovery.complete = theirs.recovery.complete;
+                    ours.recovery.error = theirs.recovery.error;
+                    ours.records = theirs.records;
+                    ours.kept = theirs.kept;
+                    self.chunks.skipped = skipped;
+                    self.chunks.opened = opened;
+                    self.done = true;
+                }
+                Err(_) => self.end(Some("the read-ahead thread stopped".to_owned())),
             }
         }
         None
@@ -1041,6 +1204,36 @@ mod tests {
         let states: Vec<Sample> = reader.samples().collect();
         assert_eq!(states[7], Sample::State(sample_state(7)));
         assert_eq!(states.len(), 50);
+    }
+
+    #[test]
+    fn reading_ahead_gives_the_same_stream_counts_and_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = finished_trial(dir.path(), 300);
+        let full = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &full[..full.len() * 2 / 3]).unwrap();
+        for file in [&path, &cut] {
+            for select in [Select::RESIM, Select::ALL, Select::NONE.with(Channel::Tf)] {
+                let mut here = TrialReader::open(file, select).unwrap();
+                let mut ahead = TrialReader::open(file, select).unwrap().read_ahead();
+                let a: Vec<Sample> = here.samples().collect();
+                let b: Vec<Sample> = ahead.samples().collect();
+                assert_eq!(a, b);
+                assert_eq!(here.recovery(), ahead.recovery());
+                assert_eq!(here.metadata(), ahead.metadata());
+                assert_eq!(here.chunks_skipped_opened(), ahead.chunks_skipped_opened());
+                let mut here = TrialReader::open(file, select).unwrap();
+                let ahead = TrialReader::open(file, select).unwrap().read_ahead();
+                let a: Vec<ReadMessage> = here.by_ref().map(Result::unwrap).collect();
+                let b: Vec<ReadMessage> = ahead.map(Result::unwrap).collect();
+                assert_eq!(a, b);
+            }
+        }
+        // Dropped before its end: the thread stops.
+        let mut ahead = TrialReader::open(&path, Select::ALL).unwrap().read_ahead();
+        assert!(ahead.next().is_some());
+        drop(ahead);
     }
 
     #[test]

@@ -415,7 +415,8 @@ pub fn resim(path: &Path) -> Result<ResimReport, ResimError> {
     let started = Instant::now();
     let config = loop_config_of_file(path)?;
     let mut sim = Resim::new(&config, path)?;
-    let mut stream = TrialReader::open(path, Select::RESIM)?;
+    // Read ahead by a thread of its own: the file's chunks decompressed while the ticks run.
+    let mut stream = TrialReader::open(path, Select::RESIM)?.read_ahead();
     let mut verdict = Verdict::Identical;
     let mut fed = 0u32;
     let mut compute_ns = 0u64;
