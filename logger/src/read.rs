@@ -435,6 +435,14 @@ const BATCH_MESSAGES: usize = 256;
 const BATCHES_AHEAD: usize = 4;
 
 impl Batch {
+    /// An empty batch with room for a batch of frames.
+    fn with_room() -> Batch {
+        Batch {
+            data: Vec::with_capacity(BATCH_MESSAGES * 512),
+            messages: Vec::with_capacity(BATCH_MESSAGES),
+        }
+    }
+
     fn push(&mut self, m: &Selected<'_>) {
         let at = self.data.len();
         self.data.extend_from_slice(m.data);
@@ -686,7 +694,7 @@ impl<R: Read + Send + 'static> TrialReader<R> {
         let spawned = std::thread::Builder::new()
             .name("onav-read-ahead".to_owned())
             .spawn(move || loop {
-                let mut batch = returned.try_recv().unwrap_or_default();
+                let mut batch = returned.try_recv().unwrap_or_else(|_| Batch::with_room());
                 let full = worker.step(|_, m, out: &mut Option<()>| {
                     batch.push(m);
                     if batch.messages.len() >= BATCH_MESSAGES {
