@@ -370,19 +370,14 @@ impl Seen {
     /// frame is 3 KB: no detour through [`ReadMessage`]); one that does not decode is counted
     /// undecodable and skipped, `/tf` and `/cmd_vel` are counted and skipped.
     fn sample(&mut self, m: &Selected<'_>, out: &mut Option<Sample>) {
-        let m = m;
         match m.channel {
-            Channel::MocapFrames => {
-                self.put(m, MocapFrame::decode_cdr(m.data), Sample::Mocap, out)
-            }
+            Channel::MocapFrames => self.put(m, MocapFrame::decode_cdr(m.data), Sample::Mocap, out),
             Channel::RobotCmd => self.put(m, DriveCommand::decode_cdr(m.data), Sample::Cmd, out),
             Channel::ControlState => self.put(m, NavState::decode_cdr(m.data), Sample::State, out),
             Channel::ControlTiming => {
                 self.put(m, TickTiming::decode_cdr(m.data), Sample::Timing, out)
             }
-            Channel::TrialEvents => {
-                self.put(m, TrialEvent::decode_cdr(m.data), Sample::Event, out)
-            }
+            Channel::TrialEvents => self.put(m, TrialEvent::decode_cdr(m.data), Sample::Event, out),
             Channel::RobotSent => self.put(m, SentCommand::decode_cdr(m.data), Sample::Sent, out),
             Channel::CmdVel | Channel::Tf => self.recovery.counts[m.channel.index()] += 1,
         }
@@ -426,7 +421,11 @@ pub struct TrialReader<R: Read> {
 #[derive(Default)]
 struct Batch {
     data: Vec<u8>,
-    messages: Vec<(Channel, mcap::records::MessageHeader, std::ops::Range<usize>)>,
+    messages: Vec<(
+        Channel,
+        mcap::records::MessageHeader,
+        std::ops::Range<usize>,
+    )>,
 }
 
 /// Messages per [`Batch`].
@@ -446,7 +445,8 @@ impl Batch {
     fn push(&mut self, m: &Selected<'_>) {
         let at = self.data.len();
         self.data.extend_from_slice(m.data);
-        self.messages.push((m.channel, m.header, at..self.data.len()));
+        self.messages
+            .push((m.channel, m.header, at..self.data.len()));
     }
 
     fn clear(&mut self) {

@@ -80,8 +80,10 @@ impl LoggerConfig {
     }
 }
 
-/// Something the logger reports while running (the binary prints them).
+/// Something the logger reports while running (the binary prints them). A few per trial, so
+/// the summary's counts travel by value.
 #[derive(Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum LoggerEvent {
     /// Subscribers are open and the first file is created.
     Ready {
