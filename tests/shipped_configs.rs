@@ -28,6 +28,10 @@ fn every_shipped_stack_config_parses_in_every_process() {
             onav_ingest::config::IngestConfig::from_toml_str(&text)
                 .unwrap_or_else(|e| panic!("{} [ingest]: {e}", path.display()));
         }
+        if let Some(view) = &stack.view {
+            onav_view::ViewTable::from_table(view)
+                .unwrap_or_else(|e| panic!("{} [view]: {e}", path.display()));
+        }
         if let Some(sim) = &stack.sim {
             let tmp = tempfile::tempdir().expect("tempdir");
             let file = tmp.path().join("sim.toml");

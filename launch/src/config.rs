@@ -10,6 +10,7 @@
 //! port = 51001
 //! [sim]                       # onav-sim live: present = started (the virtual lab)
 //! scenario = "scenarios/head-on.toml"
+//! [view]                      # onav-view: present = started (Foxglove live, ws://127.0.0.1:8765)
 //! ```
 //!
 //! Each process table is written to its own file in the run folder and handed to the process with
@@ -68,15 +69,18 @@ pub struct StackConfig {
     pub sim: Option<toml::Table>,
     /// The `[drive]` table, if a robot drive is to run and `enabled = true`.
     pub drive: Option<toml::Table>,
+    /// The `[view]` table, if the live viewer is to run.
+    pub view: Option<toml::Table>,
 }
 
-const KNOWN: [&str; 7] = [
+const KNOWN: [&str; 8] = [
     "name",
     "logger",
     "loop",
     "ingest",
     "sim",
     "drive",
+    "view",
     "description",
 ];
 
@@ -114,7 +118,7 @@ impl StackConfig {
             if !KNOWN.contains(&key.as_str()) {
                 return Err(field(
                     key,
-                    "unknown key (known: name, logger, loop, ingest, sim, drive)",
+                    "unknown key (known: name, logger, loop, ingest, sim, drive, view)",
                 ));
             }
         }
@@ -168,6 +172,7 @@ impl StackConfig {
             ingest,
             sim,
             drive,
+            view: take("view")?,
         })
     }
 

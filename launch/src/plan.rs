@@ -1,28 +1,30 @@
 //! The plan of a run: the stack's processes in start order with their arguments, and the
 //! process tables the launcher writes for them into the run folder.
 //!
-//! Start order: the logger first (it records everything), the loop, the drive (so the robot
-//! hears the first commands), then the mocap sources (ingest, the sim). Stop order
-//! ([`STOP_ORDER`]): the loop first (it commands zero and publishes its Stop while the logger
-//! still records), the drive, the sources, the logger last.
+//! Start order: the logger first (it records everything), the live viewer (it only reads, and
+//! sees the trial from its start), the loop, the drive (so the robot hears the first commands),
+//! then the mocap sources (ingest, the sim). Stop order ([`STOP_ORDER`]): the loop first (it
+//! commands zero and publishes its Stop while the logger still records), the drive, the
+//! sources, the viewer, the logger last.
 
 use std::path::{Path, PathBuf};
 
 use crate::config::StackConfig;
 
 /// The order processes are stopped in.
-pub const STOP_ORDER: [&str; 5] = ["loop", "drive", "sim", "ingest", "logger"];
+pub const STOP_ORDER: [&str; 6] = ["loop", "drive", "sim", "ingest", "view", "logger"];
 
 /// One process of the stack.
 #[derive(Clone, Debug)]
 pub struct ProcessSpec {
-    /// Short name used in output (`logger`, `loop`, `ingest`, `sim`, `drive`).
+    /// Short name used in output (`logger`, `view`, `loop`, `ingest`, `sim`, `drive`).
     pub name: &'static str,
     /// The executable.
     pub program: PathBuf,
     /// Its arguments.
     pub args: Vec<String>,
-    /// Restarted when it dies (logger, ingest); a dead non-restartable process ends the run.
+    /// Restarted when it dies (logger, view, ingest); a dead non-restartable process ends the
+    /// run.
     pub restartable: bool,
 }
 
@@ -107,6 +109,16 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> Result<Vec<ProcessSpe
             restartable: true,
         });
     }
+    if let Some(table) = &stack.view {
+        // The viewer's own table type checks it when it starts (a bad key is refused by name).
+        let cfg = path_text(&write_table(&options.run_dir, "view", table)?);
+        specs.push(ProcessSpec {
+            name: "view",
+            program: exe("onav-view"),
+            args: vec!["--config".into(), cfg],
+            restartable: true,
+        });
+    }
     let loop_cfg = write_table(&options.run_dir, "loop", &stack.loop_table)?;
     let mut loop_args = vec!["--config".into(), path_text(&loop_cfg)];
     if let Some(d) = options.duration {
@@ -153,7 +165,8 @@ mod tests {
         let stack = StackConfig::parse(
             &dir.path().join("stack.toml"),
             "name = \"t\"\n[logger]\nflush_ms = 50\n[loop]\nrate_hz = 100\n\
-             [ingest]\nport = 1\n[sim]\nscenario = \"s.toml\"\n[drive]\nenabled = true\n",
+             [ingest]\nport = 1\n[sim]\nscenario = \"s.toml\"\n[drive]\nenabled = true\n\
+             [view]\nport = 0\n",
         )
         .unwrap();
         let options = PlanOptions {
@@ -164,7 +177,7 @@ mod tests {
         };
         let specs = plan(&stack, &options).unwrap();
         let names: Vec<&str> = specs.iter().map(|s| s.name).collect();
-        assert_eq!(names, ["logger", "loop", "drive", "ingest", "sim"]);
+        assert_eq!(names, ["logger", "view", "loop", "drive", "ingest", "sim"]);
         let logger = &specs[0];
         assert_eq!(logger.program, Path::new("/bin-dir/onav-logger"));
         assert!(logger.restartable);
@@ -173,11 +186,15 @@ mod tests {
         assert_eq!(logger.args[8], "--config-table");
         let logger_table = std::fs::read_to_string(&logger.args[9]).unwrap();
         assert!(logger_table.contains("flush_ms = 50"), "{logger_table}");
-        assert_eq!(specs[1].args[2..], ["--duration", "6"]);
-        assert_eq!(specs[4].args[0], "live");
+        assert_eq!(specs[1].program, Path::new("/bin-dir/onav-view"));
+        assert!(specs[1].restartable);
+        let view_table = std::fs::read_to_string(&specs[1].args[1]).unwrap();
+        assert!(view_table.contains("port = 0"), "{view_table}");
+        assert_eq!(specs[2].args[2..], ["--duration", "6"]);
+        assert_eq!(specs[5].args[0], "live");
         let loop_table = std::fs::read_to_string(dir.path().join("loop.toml")).unwrap();
         assert!(loop_table.contains("rate_hz = 100"), "{loop_table}");
-        for name in ["drive", "ingest", "sim"] {
+        for name in ["view", "drive", "ingest", "sim"] {
             assert!(dir.path().join(format!("{name}.toml")).exists(), "{name}");
         }
         // Every process the plan starts has a place in the stop order.

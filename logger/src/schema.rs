@@ -468,6 +468,61 @@ impl LoggedMessage {
     }
 }
 
+/// Encodes a bus sample into every channel it is recorded on, as the trial file holds it: its
+/// own channel, and, when `ros_channels` is on, `/tf` from a frame and `/cmd_vel` from a
+/// command. `put` is called once per channel with the CDR bytes (in `buf`, reused). The live
+/// viewer (`onav-view`) serves what this gives, so Foxglove sees the same topics, schemas and
+/// bytes live as in a recorded trial.
+pub fn encode_channels(
+    sample: &Sample,
+    tf_frame_id: &str,
+    ros_channels: bool,
+    buf: &mut Vec<u8>,
+    mut put: impl FnMut(Channel, &[u8]),
+) {
+    match sample {
+        Sample::Mocap(frame) => {
+            frame.encode_cdr(buf);
+            put(Channel::MocapFrames, buf);
+            if ros_channels {
+                encode_tf(frame, tf_frame_id, buf);
+                put(Channel::Tf, buf);
+            }
+        }
+        Sample::Cmd(cmd) => {
+            cmd.encode_cdr(buf);
+            put(Channel::RobotCmd, buf);
+            if ros_channels {
+                Twist::from_command(cmd).encode_cdr(buf);
+                put(Channel::CmdVel, buf);
+            }
+        }
+        Sample::State(state) => {
+            state.encode_cdr(buf);
+            put(Channel::ControlState, buf);
+        }
+        Sample::Timing(timing) => {
+            timing.encode_cdr(buf);
+            put(Channel::ControlTiming, buf);
+        }
+        Sample::Event(event) => {
+            event.encode_cdr(buf);
+            put(Channel::TrialEvents, buf);
+        }
+    }
+}
+
+/// The publish stamp of a bus sample, CLOCK_MONOTONIC ns (the log time of all its channels).
+pub fn sample_stamp_ns(sample: &Sample) -> u64 {
+    match sample {
+        Sample::Mocap(m) => m.log_time_ns(),
+        Sample::Cmd(m) => m.log_time_ns(),
+        Sample::State(m) => m.log_time_ns(),
+        Sample::Timing(m) => m.log_time_ns(),
+        Sample::Event(m) => m.log_time_ns(),
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;

@@ -32,6 +32,7 @@ pub fn bin(name: &str) -> PathBuf {
         "onav-drive" => env!("CARGO_BIN_EXE_onav-drive"),
         "onav-sim" => env!("CARGO_BIN_EXE_onav-sim"),
         "onav-replay" => env!("CARGO_BIN_EXE_onav-replay"),
+        "onav-view" => env!("CARGO_BIN_EXE_onav-view"),
         other => panic!("{other} is not a binary of the onav package"),
     })
 }
@@ -80,6 +81,12 @@ pub fn stack_lock() -> StackLock {
 /// A UDP port on 127.0.0.1 that was free a moment ago.
 pub fn free_udp_port() -> u16 {
     let s = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    s.local_addr().expect("addr").port()
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_tcp_port() -> u16 {
+    let s = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
     s.local_addr().expect("addr").port()
 }
 
@@ -181,13 +188,15 @@ pub fn mcaps_in(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
-/// The shipped sim lab (configs/sim.toml) on a UDP port of the test's own, its scenario by
-/// absolute path, with `edits` (`(from, to)` text replacements) applied; written to
+/// The shipped sim lab (configs/sim.toml) on a UDP port of the test's own (and its live viewer
+/// on a free TCP port, never Foxglove's 8765 that a stack on this host may hold), its scenario
+/// by absolute path, with `edits` (`(from, to)` text replacements) applied; written to
 /// `dir/name`, whose path it returns.
 pub fn sim_stack(dir: &Path, name: &str, port: u16, edits: &[(&str, &str)]) -> PathBuf {
     let mut text = std::fs::read_to_string(root().join("configs/sim.toml"))
         .expect("configs/sim.toml")
         .replace("51001", &port.to_string())
+        .replace("port = 8765", &format!("port = {}", free_tcp_port()))
         .replace(
             "scenarios/head-on.toml",
             &root()

@@ -1,0 +1,375 @@
+//! The `onav-view` process: every bus service read like the logger reads it, encoded by the
+//! logger's own channel table and encoders ([`onav_logger::schema::encode_channels`]), and
+//! served live to Foxglove over its WebSocket protocol by the Foxglove SDK's server, behind the
+//! per-client queues of [`crate::relay`].
+//!
+//! One thread drains the bus: it sleeps on a WaitSet with every subscriber's event attached,
+//! takes every pending sample, and hands each channel's CDR bytes to the SDK's channel
+//! (`RawChannel::log_with_meta`, which never blocks: it try-sends into bounded per-client
+//! queues). It never waits on a client. A rate-capped topic (`[view.rate_hz]`) passes at most
+//! one message per 1/cap seconds of publish stamps; the rest are counted as capped. The log
+//! time of every message is its publish stamp moved to wall clock by one offset measured at
+//! start (the clock Foxglove shows). Nothing is encoded while no client is subscribed.
+//!
+//! The viewer only reads: its subscribers are the bus's ordinary ones (a full buffer loses its
+//! oldest sample, counted as a gap, and the publisher never waits), so neither a slow viewer
+//! nor a vanished one can slow the loop or the logger.
+
+use std::net::{IpAddr, SocketAddr};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use onav_bus::ipc::{waitset, Bus, BusError, CallbackProgression, Subscriber};
+use onav_bus::Payload;
+use onav_logger::schema::{
+    encode_channels, sample_stamp_ns, Channel, Sample, MESSAGE_ENCODING, SCHEMA_ENCODING,
+};
+
+use crate::config::ViewTable;
+use crate::relay::{ClientReport, Relay};
+
+/// Channels of the trial file (and of the live view).
+const CHANNELS: usize = Channel::ALL.len();
+/// How long the clients' queues may take to drain to them at the stop.
+const STOP_GRACE: Duration = Duration::from_secs(1);
+
+/// What the viewer process does.
+#[derive(Clone, Debug)]
+pub struct ViewConfig {
+    /// The `[view]` table.
+    pub table: ViewTable,
+    /// The iceoryx2 prefix (None: `ONAV_IOX_PREFIX`, else the default).
+    pub prefix: Option<String>,
+    /// Longest sleep of the drain thread, so a stop request is seen (default 50 ms).
+    pub poll: Duration,
+}
+
+impl ViewConfig {
+    /// The viewer of a `[view]` table.
+    pub fn new(table: ViewTable) -> ViewConfig {
+        ViewConfig {
+            table,
+            prefix: None,
+            poll: Duration::from_millis(50),
+        }
+    }
+}
+
+/// What the viewer reports while running.
+#[derive(Debug)]
+pub enum ViewEvent {
+    /// Subscribers open, the SDK's server and the relay listening.
+    Ready {
+        /// Where Foxglove connects (`ws://ADDR`).
+        addr: SocketAddr,
+    },
+    /// A client connected.
+    Client {
+        /// Its address.
+        addr: SocketAddr,
+    },
+}
+
+/// The viewer could not start or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ViewError {
+    /// The `[view]` table is out of range.
+    #[error(transparent)]
+    Table(#[from] crate::config::ViewTableError),
+    /// The bus failed.
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    /// The SDK's server or a channel could not be made.
+    #[error("Foxglove SDK: {0}")]
+    Sdk(#[from] foxglove::FoxgloveError),
+    /// The viewer's address could not be listened on.
+    #[error("cannot listen on {addr}: {source}")]
+    Listen {
+        /// The address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The WaitSet failed while waiting.
+    #[error("waiting on the bus events: {0}")]
+    Wait(String),
+}
+
+/// Totals of one viewer run, per channel ([`Channel::index`]) and per client.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ViewReport {
+    /// Messages handed to the SDK (to every subscribed client).
+    pub served: [u64; CHANNELS],
+    /// Messages held back by a rate cap.
+    pub capped: [u64; CHANNELS],
+    /// Samples the viewer's bus subscribers lost (seq gaps: the viewer fell behind the bus).
+    pub bus_gaps: [u64; CHANNELS],
+    /// Every client: data frames written to it, and dropped from its queue.
+    pub clients: Vec<ClientReport>,
+}
+
+impl ViewReport {
+    /// Lines `VIEW <topic> served=N capped=N bus_gaps=N` and `VIEW client ADDR sent=N
+    /// dropped=N`.
+    pub fn lines(&self) -> Vec<String> {
+        let mut out: Vec<String> = Channel::ALL
+            .iter()
+            .map(|c| {
+                let i = c.index();
+                format!(
+                    "VIEW {} served={} capped={} bus_gaps={}",
+                    c.topic(),
+                    self.served[i],
+                    self.capped[i],
+                    self.bus_gaps[i]
+                )
+            })
+            .collect();
+        out.extend(self.clients.iter().map(client_line));
+        out
+    }
+}
+
+/// `VIEW client ADDR sent=N dropped=N`.
+pub fn client_line(c: &ClientReport) -> String {
+    format!(
+        "VIEW client {} sent={} dropped={}",
+        c.addr, c.sent, c.dropped
+    )
+}
+
+/// The five subscribers.
+struct Subscribers {
+    mocap: Subscriber<onav_bus::MocapFrame>,
+    cmd: Subscriber<onav_bus::DriveCommand>,
+    state: Subscriber<onav_bus::NavState>,
+    timing: Subscriber<onav_bus::TickTiming>,
+    events: Subscriber<onav_bus::TrialEvent>,
+}
+
+/// The SDK's channels (None: not served) and what goes out on them.
+struct Outlet {
+    channels: [Option<Arc<RawChannel>>; CHANNELS],
+    caps_ns: [Option<u64>; CHANNELS],
+    last_ns: [Option<u64>; CHANNELS],
+    tf_frame_id: String,
+    ros_channels: bool,
+    wall_offset_ns: i128,
+    buf: Vec<u8>,
+    served: [u64; CHANNELS],
+    capped: [u64; CHANNELS],
+}
+
+impl Outlet {
+    fn serve(&mut self, sample: &Sample) {
+        if !self.channels.iter().flatten().any(|c| c.has_sinks()) {
+            return;
+        }
+        let stamp = sample_stamp_ns(sample);
+        let log_time = (i128::from(stamp) + self.wall_offset_ns).clamp(0, i128::from(u64::MAX));
+        let meta = PartialMetadata {
+            log_time: Some(log_time as u64),
+        };
+        let (channels, caps, last) = (&self.channels, &self.caps_ns, &mut self.last_ns);
+        let (served, capped) = (&mut self.served, &mut self.capped);
+        encode_channels(
+            sample,
+            &self.tf_frame_id,
+            self.ros_channels,
+            &mut self.buf,
+            |channel, bytes| {
+                let i = channel.index();
+                let Some(out) = &channels[i] else { return };
+                if let (Some(min_gap), Some(prev)) = (caps[i], last[i]) {
+                    if stamp.saturating_sub(prev) < min_gap {
+                        capped[i] += 1;
+                        return;
+                    }
+                }
+                last[i] = Some(stamp);
+                out.log_with_meta(bytes, meta);
+                served[i] += 1;
+            },
+        );
+    }
+}
+
+fn drain_one<T: Payload + Default>(
+    sub: &mut Subscriber<T>,
+    wrap: fn(T) -> Sample,
+    outlet: &mut Outlet,
+) -> Result<(), BusError> {
+    sub.take_notifications()?;
+    let mut value = T::default();
+    while sub.try_recv_into(&mut value)? {
+        outlet.serve(&wrap(value));
+    }
+    Ok(())
+}
+
+impl Subscribers {
+    fn open(bus: &Bus) -> Result<Subscribers, BusError> {
+        Ok(Subscribers {
+            mocap: bus.mocap_subscriber()?,
+            cmd: bus.cmd_subscriber()?,
+            state: bus.state_subscriber()?,
+            timing: bus.timing_subscriber()?,
+            events: bus.events_subscriber()?,
+        })
+    }
+
+    fn drain(&mut self, outlet: &mut Outlet) -> Result<(), BusError> {
+        drain_one(&mut self.mocap, Sample::Mocap, outlet)?;
+        drain_one(&mut self.cmd, Sample::Cmd, outlet)?;
+        drain_one(&mut self.state, Sample::State, outlet)?;
+        drain_one(&mut self.timing, Sample::Timing, outlet)?;
+        drain_one(&mut self.events, Sample::Event, outlet)?;
+        Ok(())
+    }
+
+    fn gaps(&self) -> [u64; CHANNELS] {
+        let mut g = [0; CHANNELS];
+        g[Channel::MocapFrames.index()] = self.mocap.gaps();
+        g[Channel::RobotCmd.index()] = self.cmd.gaps();
+        g[Channel::ControlState.index()] = self.state.gaps();
+        g[Channel::ControlTiming.index()] = self.timing.gaps();
+        g[Channel::TrialEvents.index()] = self.events.gaps();
+        g
+    }
+}
+
+/// CLOCK_MONOTONIC to wall clock, ns, measured once.
+fn wall_offset_ns() -> i128 {
+    let unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i128)
+        .unwrap_or(0);
+    unix - i128::from(onav_bus::monotonic_ns())
+}
+
+/// Runs the viewer until `stop` is true: opens the bus, starts the SDK's server and the relay,
+/// reports [`ViewEvent::Ready`], serves, and returns the totals.
+pub fn run<F>(config: &ViewConfig, stop: &AtomicBool, on_event: F) -> Result<ViewReport, ViewError>
+where
+    F: Fn(ViewEvent) + Send + Sync + 'static,
+{
+    let table = &config.table;
+    table.validate()?;
+    let bus = match &config.prefix {
+        Some(prefix) => Bus::open_with_prefix("onav-view", prefix)?,
+        None => Bus::open("onav-view")?,
+    };
+    let mut subs = Subscribers::open(&bus)?;
+    let ws = waitset()?;
+
+    // The SDK's server on a loopback port of its own; clients reach it through the relay.
+    let context = Context::new();
+    let mut channels: [Option<Arc<RawChannel>>; CHANNELS] = Default::default();
+    for channel in Channel::ALL {
+        if !table.ros_channels && matches!(channel, Channel::Tf | Channel::CmdVel) {
+            continue;
+        }
+        let schema = Schema::new(
+            channel.schema_name(),
+            SCHEMA_ENCODING,
+            channel.schema_text().as_bytes(),
+        );
+        channels[channel.index()] = Some(
+            ChannelBuilder::new(channel.topic())
+                .message_encoding(MESSAGE_ENCODING)
+                .schema(schema)
+                .context(&context)
+                .build_raw()?,
+        );
+    }
+    let server = WebSocketServer::new()
+        .name("onav")
+        .bind("127.0.0.1", 0)
+        .message_backlog_size(table.client_queue)
+        .context(&context)
+        .start_blocking()?;
+    let upstream = SocketAddr::from(([127, 0, 0, 1], server.port()));
+    let bind_ip: IpAddr = table
+        .bind
+        .parse()
+        .map_err(|_| crate::config::ViewTableError::Key {
+            key: "bind".into(),
+            reason: format!("{:?} is not an IP address", table.bind),
+        })?;
+    let bind = SocketAddr::new(bind_ip, table.port);
+    let on_event = Arc::new(on_event);
+    let relay = {
+        let on_event = on_event.clone();
+        Relay::start(bind, upstream, table.client_queue, move |addr| {
+            on_event(ViewEvent::Client { addr })
+        })
+        .map_err(|source| ViewError::Listen { addr: bind, source })?
+    };
+
+    let mut outlet = Outlet {
+        channels,
+        caps_ns: table
+            .caps()
+            .map(|cap| cap.map(|hz| (1e9 / hz).round() as u64)),
+        last_ns: [None; CHANNELS],
+        tf_frame_id: table.tf_frame_id.clone(),
+        ros_channels: table.ros_channels,
+        wall_offset_ns: wall_offset_ns(),
+        buf: Vec::with_capacity(4096),
+        served: [0; CHANNELS],
+        capped: [0; CHANNELS],
+    };
+    on_event(ViewEvent::Ready {
+        addr: relay.local_addr(),
+    });
+
+    let drained = drain_loop(&ws, &mut subs, &mut outlet, stop, config.poll);
+    // The SDK's server closes its side of every relayed connection; each client's queue then
+    // drains to its client (bounded), and the relay closes what is left.
+    server.stop().wait_blocking();
+    let clients = relay.stop(STOP_GRACE);
+    drained?;
+    Ok(ViewReport {
+        served: outlet.served,
+        capped: outlet.capped,
+        bus_gaps: subs.gaps(),
+        clients,
+    })
+}
+
+fn drain_loop(
+    ws: &onav_bus::ipc::WaitSet<onav_bus::ipc::IpcService>,
+    subs: &mut Subscribers,
+    outlet: &mut Outlet,
+    stop: &AtomicBool,
+    poll: Duration,
+) -> Result<(), ViewError> {
+    fn attach_failed<E: std::fmt::Display>(e: E) -> ViewError {
+        ViewError::Wait(e.to_string())
+    }
+    while !stop.load(Ordering::Relaxed) {
+        {
+            // As the logger's drain: the guards borrow the listeners and are dropped before the
+            // subscribers are borrowed mutably to receive.
+            let _g = [
+                ws.attach_notification(subs.mocap.listener())
+                    .map_err(attach_failed)?,
+                ws.attach_notification(subs.cmd.listener())
+                    .map_err(attach_failed)?,
+                ws.attach_notification(subs.state.listener())
+                    .map_err(attach_failed)?,
+                ws.attach_notification(subs.timing.listener())
+                    .map_err(attach_failed)?,
+                ws.attach_notification(subs.events.listener())
+                    .map_err(attach_failed)?,
+            ];
+            ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, poll)
+                .map_err(|e| ViewError::Wait(e.to_string()))?;
+        }
+        subs.drain(outlet)?;
+    }
+    subs.drain(outlet)?;
+    Ok(())
+}
