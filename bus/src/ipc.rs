@@ -20,6 +20,7 @@
 //! | `onav/control/state` | [`NavState`] | 256 | 1 | 4 | 16 |
 //! | `onav/control/timing` | [`TickTiming`] | 256 | 1 | 4 | 16 |
 //! | `onav/trial/events` | [`TrialEvent`] | 64 | 16 | 16 | 16 |
+//! | `onav/launch/health` | [`ProcessHealth`] | 16 | 1 | 2 | 16 |
 //!
 //! **Receiving.** [`Subscriber::try_recv`] and [`Subscriber::latest`] return the payload by
 //! value; [`Subscriber::try_recv_into`] and [`Subscriber::latest_into`] copy it straight from
@@ -93,7 +94,7 @@ pub type LocalService = iceoryx2::service::local::Service;
 type ReceivedSample<S, T> = iceoryx2::sample::Sample<S, T, ()>;
 
 use crate::clock::monotonic_ns;
-use crate::payload::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
+use crate::payload::{DriveCommand, MocapFrame, NavState, ProcessHealth, TickTiming, TrialEvent};
 use crate::service;
 
 /// Environment variable holding the per-run iceoryx2 prefix; every process of a run reads it.
@@ -150,6 +151,15 @@ pub mod qos {
         max_subscribers: 16,
         max_nodes: 32,
     };
+    /// `onav/launch/health`: the launcher, on change and every second; a late monitor gets the
+    /// newest.
+    pub const LAUNCH_HEALTH: Qos = Qos {
+        buffer: 16,
+        history: 1,
+        max_publishers: 2,
+        max_subscribers: 16,
+        max_nodes: 32,
+    };
 }
 
 /// A bus payload: a fixed-size `#[repr(C)]` value with a per-publisher seq and a publish stamp.
@@ -194,6 +204,7 @@ stamped_payload!(MocapFrame, MOCAP_FRAMES, MOCAP_FRAMES, publish_time_ns);
 stamped_payload!(DriveCommand, ROBOT_CMD, LOOP_OUTPUT, stamp_ns);
 stamped_payload!(NavState, CONTROL_STATE, LOOP_OUTPUT, stamp_ns);
 stamped_payload!(TrialEvent, TRIAL_EVENTS, TRIAL_EVENTS, stamp_ns);
+stamped_payload!(ProcessHealth, LAUNCH_HEALTH, LAUNCH_HEALTH, stamp_ns);
 
 /// [`TickTiming`] has no stamp of its own: its stamp is `publish_ns` (when the tick's
 /// DriveCommand was sent), which the loop sets; publishing leaves it unchanged.
@@ -649,6 +660,14 @@ impl<S: Service> Bus<S> {
     }
     /// Subscriber of [`TrialEvent`]s on `onav/trial/events`.
     pub fn events_subscriber(&self) -> Result<Subscriber<TrialEvent, S>, BusError> {
+        self.subscriber()
+    }
+    /// Publisher of [`ProcessHealth`] on `onav/launch/health` (the launcher).
+    pub fn health_publisher(&self) -> Result<Publisher<ProcessHealth, S>, BusError> {
+        self.publisher()
+    }
+    /// Subscriber of [`ProcessHealth`] on `onav/launch/health` (monitors).
+    pub fn health_subscriber(&self) -> Result<Subscriber<ProcessHealth, S>, BusError> {
         self.subscriber()
     }
 }

@@ -8,6 +8,7 @@
 //! | [`service::CONTROL_STATE`] | [`NavState`] | rt-loop |
 //! | [`service::CONTROL_TIMING`] | [`TickTiming`] | rt-loop |
 //! | [`service::TRIAL_EVENTS`] | [`TrialEvent`] | all |
+//! | [`service::LAUNCH_HEALTH`] | [`ProcessHealth`] | the launcher (`onav run`) |
 //!
 //! ```
 //! use onav_bus::{Body, MocapFrame};
@@ -39,4 +40,6 @@ pub mod service {
     pub const CONTROL_TIMING: &str = "onav/control/timing";
     /// Trial events from every process.
     pub const TRIAL_EVENTS: &str = "onav/trial/events";
+    /// The stack's processes as the launcher sees them (for monitors: `onav top`).
+    pub const LAUNCH_HEALTH: &str = "onav/launch/health";
 }

@@ -440,6 +440,128 @@ impl Default for TrialEvent {
     }
 }
 
+/// Most processes one [`ProcessHealth`] describes.
+pub const MAX_PROCESSES: usize = 8;
+/// Bytes of a process name, NUL padded.
+pub const PROCESS_NAME_LEN: usize = 16;
+
+/// What the launcher sees of one of its processes, as carried in [`ProcessEntry::state`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "STATE_")]
+pub enum ProcessState {
+    /// In the plan, not started yet.
+    Waiting = 0,
+    /// Started, its READY not seen yet.
+    Starting = 1,
+    /// Ready and running.
+    Running = 2,
+    /// It died and is being started again.
+    Restarting = 3,
+    /// Being stopped (SIGINT sent).
+    Stopping = 4,
+    /// It ended (see the exit code).
+    Stopped = 5,
+    /// It could not start, or died and cannot be restarted.
+    Failed = 6,
+}
+
+/// One process of the stack as the launcher sees it.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
+#[type_name("onav::ProcessEntry")]
+#[msg(name = "onav_msgs/msg/ProcessEntry", constants = ProcessState)]
+pub struct ProcessEntry {
+    /// The process's short name (`logger`, `view`, `loop`, `drive`, `ingest`, `sim`).
+    #[msg(string)]
+    pub name: [u8; PROCESS_NAME_LEN],
+    /// A [`ProcessState`] code, one of `STATE_*`.
+    pub state: u32,
+    /// Its pid (0 when not running).
+    pub pid: u32,
+    /// Times it was restarted.
+    pub restarts: u32,
+    /// Exit code of its last end (-1: none yet, or ended by a signal).
+    pub exit_code: i32,
+    /// CLOCK_MONOTONIC when it entered its state, ns.
+    pub since_ns: u64,
+}
+
+impl ProcessEntry {
+    /// An unused entry.
+    pub const EMPTY: ProcessEntry = ProcessEntry {
+        name: [0; PROCESS_NAME_LEN],
+        state: ProcessState::Waiting as u32,
+        pid: 0,
+        restarts: 0,
+        exit_code: -1,
+        since_ns: 0,
+    };
+
+    /// The process's name.
+    pub fn name(&self) -> &str {
+        read_fixed(&self.name)
+    }
+
+    /// Sets the name (truncated to [`PROCESS_NAME_LEN`] bytes).
+    pub fn set_name(&mut self, name: &str) {
+        onav_msg::text::store(&mut self.name, name);
+    }
+
+    /// The state, if the code is valid.
+    pub fn process_state(&self) -> Result<ProcessState, UnknownCode> {
+        ProcessState::try_from(self.state)
+    }
+}
+
+impl Default for ProcessEntry {
+    fn default() -> Self {
+        ProcessEntry::EMPTY
+    }
+}
+
+/// The stack's processes as the launcher sees them: published by `onav run` on change and
+/// every second, read by `onav top`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
+#[type_name("onav::ProcessHealth")]
+#[msg(name = "onav_msgs/msg/ProcessHealth")]
+pub struct ProcessHealth {
+    /// Publisher sequence number (no gaps).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC at publish, ns.
+    pub stamp_ns: u64,
+    /// The launcher's own pid.
+    pub launcher_pid: u32,
+    /// How many entries of `processes` are in use (the length of `processes` in CDR).
+    pub process_count: u32,
+    /// The processes, in start order.
+    #[msg(sequence(len = process_count))]
+    pub processes: [ProcessEntry; MAX_PROCESSES],
+}
+
+impl ProcessHealth {
+    /// No process.
+    pub const EMPTY: ProcessHealth = ProcessHealth {
+        seq: 0,
+        stamp_ns: 0,
+        launcher_pid: 0,
+        process_count: 0,
+        processes: [ProcessEntry::EMPTY; MAX_PROCESSES],
+    };
+
+    /// The entries in use.
+    pub fn processes(&self) -> &[ProcessEntry] {
+        &self.processes[..(self.process_count as usize).min(MAX_PROCESSES)]
+    }
+}
+
+impl Default for ProcessHealth {
+    fn default() -> Self {
+        ProcessHealth::EMPTY
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,6 +8,8 @@
 //!
 //! - [`config`]: the stack configuration ([`config::StackConfig`]).
 //! - [`plan`]: the processes in start order with their arguments and tables, and the stop order.
+//! - [`health`]: the processes' health as the launcher sees it, published on the bus
+//!   (`onav/launch/health`) for `onav top`.
 //! - [`supervise`]: one process started (READY awaited, output forwarded) and stopped, on
 //!   `onav_proc`.
 //! - [`run`](mod@run): the whole run ([`run::run`]): start, supervision with restarts, the ordered
@@ -15,6 +17,7 @@
 //!   Ctrl-C handler and the exit code.
 
 pub mod config;
+pub mod health;
 pub mod plan;
 pub mod run;
 pub mod supervise;

@@ -10,8 +10,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::config::{ConfigError, StackConfig};
+use crate::health::HealthBoard;
 use crate::plan::{plan, PlanError, PlanOptions, STOP_ORDER};
 use crate::supervise::{bin_dir, start, stop, Running};
+use onav_bus::ProcessState;
 
 /// How often the supervisor looks whether a process exited.
 const SUPERVISE_POLL: Duration = Duration::from_millis(20);
@@ -103,6 +105,12 @@ pub enum Event<'a> {
         /// Its exit code (`None`: killed by a signal).
         code: Option<i32>,
     },
+    /// The processes' health cannot be published (`onav top` will not see them); the run
+    /// goes on.
+    NoHealth {
+        /// Why.
+        reason: &'a str,
+    },
     /// The run ended well.
     Done {
         /// The trial name.
@@ -117,7 +125,10 @@ impl Event<'_> {
     pub fn is_warning(&self) -> bool {
         matches!(
             self,
-            Event::Restarting { .. } | Event::Killed { .. } | Event::Exited { .. }
+            Event::Restarting { .. }
+                | Event::Killed { .. }
+                | Event::Exited { .. }
+                | Event::NoHealth { .. }
         )
     }
 }
@@ -135,6 +146,12 @@ impl fmt::Display for Event<'_> {
                 write!(f, "{name} did not stop within {grace:?}: killed")
             }
             Event::Exited { name, code } => write!(f, "{name} exited with {code:?}"),
+            Event::NoHealth { reason } => {
+                write!(
+                    f,
+                    "process health not published (onav top cannot see it): {reason}"
+                )
+            }
             Event::Done { name, out } => {
                 write!(f, "trial {name:?} done; logs in {}", out.display())
             }
@@ -239,21 +256,32 @@ pub fn run(
         },
     )?;
 
+    let names: Vec<&str> = specs.iter().map(|s| s.name).collect();
+    let (mut health, problem) = HealthBoard::open(&names);
+    if let Some(reason) = &problem {
+        report(Event::NoHealth { reason });
+    }
     let mut running: Vec<Running> = Vec::new();
     let mut failure: Option<String> = None;
     for spec in &specs {
         if stopping.load(Ordering::SeqCst) {
             break;
         }
+        health.set(spec.name, ProcessState::Starting, 0, None);
+        health.publish_due();
         match start(spec, &env, options.ready_timeout) {
             Ok(r) => {
                 report(Event::Ready {
                     name: spec.name,
                     pid: r.process.id(),
                 });
+                health.set(spec.name, ProcessState::Running, r.process.id(), None);
+                health.publish_due();
                 running.push(r);
             }
             Err(e) => {
+                health.set(spec.name, ProcessState::Failed, 0, None);
+                health.publish_due();
                 failure = Some(e.to_string());
                 break;
             }
@@ -267,9 +295,10 @@ pub fn run(
             options,
             stopping,
             &mut report,
+            &mut health,
         );
     }
-    stop_in_order(&mut running, &mut report);
+    stop_in_order(&mut running, &mut report, &mut health);
     drop(run_dir);
     if let Some(f) = failure {
         return Err(LaunchError::Failed(f));
@@ -289,6 +318,7 @@ fn supervise(
     options: &RunOptions,
     stopping: &AtomicBool,
     report: &mut impl FnMut(Event<'_>),
+    health: &mut HealthBoard,
 ) -> Option<String> {
     let started = Instant::now();
     let overall = overall_bound(options.duration);
@@ -300,9 +330,12 @@ fn supervise(
             };
             if r.spec.name == "loop" {
                 if status.success() {
+                    health.set("loop", ProcessState::Stopped, 0, status.code());
                     report(Event::TrialOver);
                     trial_over = true;
                 } else {
+                    health.set("loop", ProcessState::Failed, 0, status.code());
+                    health.publish_due();
                     return Some(format!("the loop died: {status}"));
                 }
             } else if r.spec.restartable {
@@ -310,6 +343,14 @@ fn supervise(
                     name: r.spec.name,
                     status,
                 });
+                health.set(
+                    r.spec.name,
+                    ProcessState::Restarting,
+                    0,
+                    Some(exit_code(status)),
+                );
+                health.restarted(r.spec.name);
+                health.publish_due();
                 let mut spec = r.spec.clone();
                 if spec.name == "logger" {
                     // A new file for the rest of the trial, never the crashed one.
@@ -321,14 +362,27 @@ fn supervise(
                     Ok(mut fresh) => {
                         fresh.restarts = r.restarts + 1;
                         fresh.spec = r.spec.clone();
+                        health.set(r.spec.name, ProcessState::Running, fresh.process.id(), None);
                         *r = fresh;
                     }
-                    Err(e) => return Some(e.to_string()),
+                    Err(e) => {
+                        health.set(r.spec.name, ProcessState::Failed, 0, None);
+                        health.publish_due();
+                        return Some(e.to_string());
+                    }
                 }
             } else {
+                health.set(
+                    r.spec.name,
+                    ProcessState::Failed,
+                    0,
+                    Some(exit_code(status)),
+                );
+                health.publish_due();
                 return Some(format!("{} died: {status}", r.spec.name));
             }
         }
+        health.publish_due();
         if trial_over {
             return None;
         }
@@ -340,13 +394,27 @@ fn supervise(
     None
 }
 
+/// An exit status as the health board's code (-1: ended by a signal).
+fn exit_code(status: ExitStatus) -> i32 {
+    status.code().unwrap_or(-1)
+}
+
 /// The ordered stop ([`STOP_ORDER`]); reports a kill, and an exit other than 0 of a process
 /// that is not a mocap source.
-fn stop_in_order(running: &mut [Running], report: &mut impl FnMut(Event<'_>)) {
+fn stop_in_order(
+    running: &mut [Running],
+    report: &mut impl FnMut(Event<'_>),
+    health: &mut HealthBoard,
+) {
     let mut codes = Vec::new();
     for name in STOP_ORDER {
         for r in running.iter_mut().filter(|r| r.spec.name == name) {
+            health.set(name, ProcessState::Stopping, r.process.id(), None);
+            health.publish_due();
             let stopped = stop(r, STOP_GRACE);
+            let code = stopped.as_ref().map_or(-1, |s| exit_code(s.status));
+            health.set(name, ProcessState::Stopped, 0, Some(code));
+            health.publish_due();
             if stopped.is_some_and(|s| s.killed) {
                 report(Event::Killed {
                     name,
