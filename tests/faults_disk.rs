@@ -291,7 +291,7 @@ fn a_footer_the_full_disk_refuses_fails_the_logger_naming_the_os_error() {
         .into_iter()
         .filter(|l| l.starts_with("COUNTS "))
         .collect();
-    assert_eq!(counts.len(), 7, "{stdout}");
+    assert_eq!(counts.len(), onav_logger::Channel::ALL.len(), "{stdout}");
     assert!(
         counts.iter().all(|l| field(l, "lost") == Some(0)),
         "{counts:?}"

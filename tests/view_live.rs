@@ -133,10 +133,7 @@ fn a_viewer_that_stops_reading_loses_its_own_messages_counted_and_nobody_else_s(
         dir.path(),
         "sim.toml",
         free_udp_port(),
-        &[(
-            "bind = \"127.0.0.1\"",
-            "bind = \"127.0.0.1\"\nclient_queue = 8",
-        )],
+        &[("[view]", "[view]\nclient_queue = 8")],
     );
     let url = format!("ws://127.0.0.1:{}", view_port(&cfg));
     let mut client = node_client(&url, &["--stall"]);
@@ -158,7 +155,7 @@ fn a_viewer_that_stops_reading_loses_its_own_messages_counted_and_nobody_else_s(
         .into_iter()
         .filter(|l| l.starts_with("COUNTS "))
         .collect();
-    assert_eq!(counts.len(), 7, "{log}");
+    assert_eq!(counts.len(), onav_logger::Channel::ALL.len(), "{log}");
     for line in &counts {
         assert_eq!(field(line, "drops"), 0, "the logger dropped: {line}");
         assert_eq!(field(line, "lost"), 0, "the logger lost: {line}");

@@ -291,6 +291,14 @@ pub struct NavState {
     pub mode: u32,
     /// How many humans were candidates (in range, in view, approaching).
     pub candidates: u32,
+    /// tanh(z): the opinion as it turns the heading (omega = k sin(beta tanh(z) + phi)).
+    pub tanh_z: f64,
+    /// The critical attention u* = d / alpha: above it the robot leaves deadlock (z = 0).
+    pub u_star: f64,
+    /// The goal the law steered to, x, m.
+    pub goal_x: f64,
+    /// The goal the law steered to, y, m.
+    pub goal_y: f64,
 }
 
 impl Default for NavState {
@@ -311,6 +319,10 @@ impl Default for NavState {
             robot_theta: 0.0,
             mode: DriveMode::Hold as u32,
             candidates: 0,
+            tanh_z: 0.0,
+            u_star: 0.0,
+            goal_x: 0.0,
+            goal_y: 0.0,
         }
     }
 }
@@ -341,6 +353,8 @@ pub struct TickTiming {
     pub overruns: u64,
     /// Mocap frames lost by the loop's subscriber (seq gaps) since start.
     pub input_gaps: u64,
+    /// wake_ns - deadline_ns (0 if it woke early): the wake-up lateness, for plots.
+    pub lateness_ns: u64,
 }
 
 /// The kind of a [`TrialEvent`].

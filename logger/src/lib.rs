@@ -42,7 +42,7 @@
 //! | `flush_ms` | `100` | the timed flush closes the open chunk at most this often, ms: what a crash can lose (0 to 60000) |
 //! | `compression` | `"zstd"` | chunk compression: `"zstd"`, `"lz4"` or `"none"` |
 //! | `tf_frame_id` | `"world"` | parent frame of the `/tf` transforms |
-//! | `ros_channels` | `true` | also write `/cmd_vel` (Twist) and `/tf` (TFMessage), for Foxglove |
+//! | `ros_channels` | `true` | also write `/cmd_vel` (Twist), `/tf` (TFMessage) and `/onav/control/goal` (PoseStamped), for Foxglove |
 //! | `queue_capacity` | `4096` | samples the queue between the bus and the disk holds (1 to 2^20); a full queue drops, counted per channel |
 //!
 //! ```

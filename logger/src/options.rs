@@ -61,7 +61,8 @@ pub struct WriterOptions {
     pub compression: Compression,
     /// Parent frame of the `/tf` transforms (default "world").
     pub tf_frame_id: String,
-    /// Also write `/cmd_vel` (Twist) and `/tf` (TFMessage) for Foxglove (default true).
+    /// Also write `/cmd_vel` (Twist), `/tf` (TFMessage) and `/onav/control/goal` (PoseStamped)
+    /// for Foxglove (default true).
     pub ros_channels: bool,
 }
 

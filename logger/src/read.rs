@@ -33,7 +33,9 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOp
 use onav_bus::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
 
 use crate::meta::{AttachedFile, TrialMeta, TrialStart};
-use crate::schema::{Channel, DecodeError, Logged, LoggedMessage, Sample, Transform, Twist};
+use crate::schema::{
+    Channel, DecodeError, GoalPose, Logged, LoggedMessage, Sample, Transform, Twist,
+};
 
 /// The longest record a reader takes in, bytes: far above the largest chunk the writer makes
 /// (16 MiB), and what bounds the memory a damaged length field can ask for.
@@ -46,13 +48,13 @@ const READ_BUFFER: usize = 256 * 1024;
 
 /// Which channels a [`TrialReader`] decodes; the others are counted, not decoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Select([bool; 7]);
+pub struct Select([bool; 8]);
 
 impl Select {
     /// No channel decoded (counting only).
-    pub const NONE: Select = Select([false; 7]);
+    pub const NONE: Select = Select([false; 8]);
     /// Every channel, `/cmd_vel` and `/tf` included.
-    pub const ALL: Select = Select([true; 7]);
+    pub const ALL: Select = Select([true; 8]);
     /// The five bus payload channels (what a copy needs: `/tf` and `/cmd_vel` derive from them).
     pub const PAYLOADS: Select = Select::of(&[
         Channel::MocapFrames,
@@ -72,7 +74,7 @@ impl Select {
 
     /// These channels.
     pub const fn of(channels: &[Channel]) -> Select {
-        let mut set = [false; 7];
+        let mut set = [false; 8];
         let mut i = 0;
         while i < channels.len() {
             set[channels[i] as usize] = true;
@@ -144,7 +146,7 @@ pub struct ReadMessage {
 pub struct Recovery {
     /// Messages read per channel ([`Channel::index`]), decoded or not selected; not the
     /// undecodable ones.
-    pub counts: [u64; 7],
+    pub counts: [u64; 8],
     /// Messages on topics that are not onav channels (skipped).
     pub foreign: u64,
     /// Messages that failed to decode (skipped).
@@ -183,7 +185,7 @@ impl std::fmt::Display for Recovery {
 }
 
 /// Per-channel counts as `(topic, n)` pairs, channels with messages only.
-pub fn channel_counts(counts: &[u64; 7]) -> Vec<(&'static str, u64)> {
+pub fn channel_counts(counts: &[u64; 8]) -> Vec<(&'static str, u64)> {
     Channel::ALL
         .iter()
         .map(|c| (c.topic(), counts[c.index()]))
@@ -400,7 +402,9 @@ impl Seen {
             Channel::TrialEvents => {
                 self.put(&m, TrialEvent::decode_cdr(m.data), Sample::Event, out)
             }
-            Channel::CmdVel | Channel::Tf => self.recovery.counts[m.channel.index()] += 1,
+            Channel::CmdVel | Channel::Tf | Channel::Goal => {
+                self.recovery.counts[m.channel.index()] += 1
+            }
         }
         Ok(())
     }
@@ -678,8 +682,10 @@ pub struct Trial {
     pub cmd_vel: Vec<Twist>,
     /// `/tf`, one list of transforms per message.
     pub tf: Vec<Vec<Transform>>,
+    /// `/onav/control/goal`.
+    pub goals: Vec<GoalPose>,
     /// Messages per channel ([`Channel::index`]).
-    pub counts: [u64; 7],
+    pub counts: [u64; 8],
     /// Metadata records by name (`onav`, `parameters`, `onav_counts`).
     pub metadata: Metadata,
     /// Attachments (the configuration).
@@ -718,6 +724,7 @@ pub fn read_trial(path: &Path) -> Result<Trial, ReadError> {
             Ok(LoggedMessage::Event(m)) => trial.events.push(m),
             Ok(LoggedMessage::CmdVel(m)) => trial.cmd_vel.push(m),
             Ok(LoggedMessage::Tf(m)) => trial.tf.push(m),
+            Ok(LoggedMessage::Goal(m)) => trial.goals.push(m),
             Err(e) => tracing::warn!("{}: {e}", path.display()),
         }
     }
@@ -808,7 +815,8 @@ mod tests {
         assert!(recovery.complete);
         assert_eq!(recovery.counts[Channel::Tf.index()], 50);
         assert_eq!(recovery.counts[Channel::ControlTiming.index()], 50);
-        assert_eq!(recovery.messages(), 300);
+        // 50 each of frames, /tf, commands, /cmd_vel, states, goals and timings.
+        assert_eq!(recovery.messages(), 350);
         assert_eq!(reader.metadata()["onav_counts"]["/tf.written"], "50");
         // Samples: the payloads, in file order.
         let mut reader =

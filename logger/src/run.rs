@@ -73,6 +73,9 @@ impl LoggerConfig {
 }
 
 /// Something the logger reports while running (the binary prints them).
+// A few events per trial file, never per message: the summary's per-channel counts are carried
+// by value.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum LoggerEvent {
     /// Subscribers are open and the first file is created.
@@ -118,11 +121,11 @@ pub struct RunReport {
     /// Every trial file, finished or failed, in order.
     pub trials: Vec<TrialSummary>,
     /// Samples the drain thread could not queue (queue full), per channel ([`Channel::index`]).
-    pub queue_drops: [u64; 7],
+    pub queue_drops: [u64; 8],
     /// Samples received outside any trial (after a Stop, before the next Start), per channel.
-    pub outside_trial: [u64; 7],
+    pub outside_trial: [u64; 8],
     /// Seq gaps the bus subscribers counted (overflow before the logger took them), per channel.
-    pub bus_gaps: [u64; 7],
+    pub bus_gaps: [u64; 8],
 }
 
 /// The five subscribers.
@@ -140,7 +143,7 @@ fn drain_one<T: Payload + Default>(
     sub: &mut Subscriber<T>,
     wrap: fn(T) -> Sample,
     tx: &Sender<Sample>,
-    queue_drops: &mut [u64; 7],
+    queue_drops: &mut [u64; 8],
 ) -> Result<(), BusError> {
     sub.take_notifications()?;
     let mut value = T::default();
@@ -164,7 +167,7 @@ impl Subscribers {
         })
     }
 
-    fn drain(&mut self, tx: &Sender<Sample>, drops: &mut [u64; 7]) -> Result<(), BusError> {
+    fn drain(&mut self, tx: &Sender<Sample>, drops: &mut [u64; 8]) -> Result<(), BusError> {
         drain_one(&mut self.mocap, Sample::Mocap, tx, drops)?;
         drain_one(&mut self.cmd, Sample::Cmd, tx, drops)?;
         drain_one(&mut self.state, Sample::State, tx, drops)?;
@@ -173,8 +176,8 @@ impl Subscribers {
         Ok(())
     }
 
-    fn gaps(&self) -> [u64; 7] {
-        let mut g = [0; 7];
+    fn gaps(&self) -> [u64; 8] {
+        let mut g = [0; 8];
         g[Channel::MocapFrames.index()] = self.mocap.gaps();
         g[Channel::RobotCmd.index()] = self.cmd.gaps();
         g[Channel::ControlState.index()] = self.state.gaps();
@@ -211,7 +214,7 @@ where
         }
     };
     let (tx, rx) = crossbeam_channel::bounded::<Sample>(config.queue_capacity.max(1));
-    let mut queue_drops = [0u64; 7];
+    let mut queue_drops = [0u64; 8];
 
     std::thread::scope(|scope| {
         let first_path = first.path().to_owned();
@@ -239,7 +242,7 @@ fn drain_loop(
     ws: &onav_bus::ipc::WaitSet<onav_bus::ipc::IpcService>,
     subs: &mut Subscribers,
     tx: &Sender<Sample>,
-    queue_drops: &mut [u64; 7],
+    queue_drops: &mut [u64; 8],
     stop: &AtomicBool,
     poll: Duration,
 ) -> Result<(), RunError> {
@@ -280,9 +283,9 @@ fn write_thread(
     rx: Receiver<Sample>,
     start_ns: u64,
     emit: &(dyn Fn(LoggerEvent) + Sync),
-) -> (Vec<TrialSummary>, [u64; 7]) {
+) -> (Vec<TrialSummary>, [u64; 8]) {
     let mut trials = Vec::new();
-    let mut outside = [0u64; 7];
+    let mut outside = [0u64; 8];
     let mut current = Some(first);
     let mut started = false;
     let tick = Duration::from_millis(config.writer.flush_ms.clamp(1, 100));

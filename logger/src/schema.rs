@@ -10,6 +10,7 @@
 //! | `/onav/trial/events` | `onav_msgs/msg/TrialEvent` | [`TrialEvent`] |
 //! | `/cmd_vel` | `geometry_msgs/msg/Twist` | [`DriveCommand`]: linear.x = v, angular.z = omega |
 //! | `/tf` | `tf2_msgs/msg/TFMessage` | [`MocapFrame`]: one transform per tracked body |
+//! | `/onav/control/goal` | `geometry_msgs/msg/PoseStamped` | [`NavState`]: the goal the law steered to (the Foxglove 3D panel) |
 //!
 //! The `onav_msgs` types are the bus payloads themselves: each payload's
 //! `#[derive(onav_msg::Message)]` (in `onav_bus`) is its one description, so its schema text
@@ -110,6 +111,36 @@ pub const TF_MESSAGE_SCHEMA: &str = concat!(
     "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
 );
 
+/// `geometry_msgs/msg/PoseStamped` with its dependencies (ROS's own text).
+pub const POSE_STAMPED_SCHEMA: &str = concat!(
+    "# A Pose with reference coordinate frame and timestamp\n\n",
+    "std_msgs/Header header\n",
+    "Pose pose\n",
+    sep!(),
+    "MSG: std_msgs/Header\n",
+    "# Standard metadata for higher-level stamped data types.\n\n",
+    "builtin_interfaces/Time stamp\n",
+    "string frame_id\n",
+    sep!(),
+    "MSG: builtin_interfaces/Time\n",
+    "# Time indicates a specific point in time, relative to a clock's 0 point.\n\n",
+    "int32 sec\n",
+    "uint32 nanosec\n",
+    sep!(),
+    "MSG: geometry_msgs/Pose\n",
+    "# A representation of pose in free space, composed of position and orientation.\n\n",
+    "Point position\n",
+    "Quaternion orientation\n",
+    sep!(),
+    "MSG: geometry_msgs/Point\n",
+    "# This contains the position of a point in free space\n",
+    "float64 x\nfloat64 y\nfloat64 z\n",
+    sep!(),
+    "MSG: geometry_msgs/Quaternion\n",
+    "# This represents an orientation in free space in quaternion form.\n\n",
+    "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+);
+
 /// One logged channel of an onav MCAP file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Channel {
@@ -127,11 +158,13 @@ pub enum Channel {
     CmdVel,
     /// `/tf`: `tf2_msgs/msg/TFMessage` from each [`MocapFrame`].
     Tf,
+    /// `/onav/control/goal`: `geometry_msgs/msg/PoseStamped` from each [`NavState`] (its goal).
+    Goal,
 }
 
 impl Channel {
     /// Every channel, in the order of [`Channel::index`].
-    pub const ALL: [Channel; 7] = [
+    pub const ALL: [Channel; 8] = [
         Channel::MocapFrames,
         Channel::RobotCmd,
         Channel::ControlState,
@@ -139,6 +172,7 @@ impl Channel {
         Channel::TrialEvents,
         Channel::CmdVel,
         Channel::Tf,
+        Channel::Goal,
     ];
 
     /// Position in [`Channel::ALL`] (for per-channel tables).
@@ -156,6 +190,7 @@ impl Channel {
             Channel::TrialEvents => "/onav/trial/events",
             Channel::CmdVel => "/cmd_vel",
             Channel::Tf => "/tf",
+            Channel::Goal => "/onav/control/goal",
         }
     }
 
@@ -174,6 +209,7 @@ impl Channel {
             Channel::TrialEvents => TrialEvent::TYPE_NAME,
             Channel::CmdVel => "geometry_msgs/msg/Twist",
             Channel::Tf => "tf2_msgs/msg/TFMessage",
+            Channel::Goal => "geometry_msgs/msg/PoseStamped",
         }
     }
 
@@ -187,6 +223,7 @@ impl Channel {
             Channel::TrialEvents => TrialEvent::SCHEMA_TEXT,
             Channel::CmdVel => TWIST_SCHEMA,
             Channel::Tf => TF_MESSAGE_SCHEMA,
+            Channel::Goal => POSE_STAMPED_SCHEMA,
         }
     }
 }
@@ -389,6 +426,46 @@ pub fn decode_tf(data: &[u8]) -> Result<Vec<Transform>, DecodeError> {
     Ok(out)
 }
 
+/// Writes the `geometry_msgs/msg/PoseStamped` of a state's goal into `buf` (cleared first):
+/// stamped with the state's publish time, in `frame_id`, at (goal_x, goal_y, 0), identity
+/// orientation (a goal has no heading).
+pub fn encode_goal(state: &NavState, frame_id: &str, buf: &mut Vec<u8>) {
+    let mut w = CdrWriter::new(buf);
+    let (sec, nanosec) = ros_time(state.stamp_ns);
+    w.i32(sec);
+    w.u32(nanosec);
+    w.string(frame_id);
+    w.f64_array(&[state.goal_x, state.goal_y, 0.0, 0.0, 0.0, 0.0, 1.0]);
+}
+
+/// One `geometry_msgs/msg/PoseStamped` read back from `/onav/control/goal`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GoalPose {
+    /// header.stamp.sec.
+    pub sec: i32,
+    /// header.stamp.nanosec.
+    pub nanosec: u32,
+    /// header.frame_id.
+    pub frame_id: String,
+    /// pose.position x, y, z, m.
+    pub position: [f64; 3],
+    /// pose.orientation x, y, z, w.
+    pub orientation_xyzw: [f64; 4],
+}
+
+/// Reads a CDR `geometry_msgs/msg/PoseStamped`.
+pub fn decode_goal(data: &[u8]) -> Result<GoalPose, DecodeError> {
+    let e = DecodeError::cdr(Channel::Goal.schema_name());
+    let mut r = CdrReader::new(data).map_err(&e)?;
+    Ok(GoalPose {
+        sec: r.i32().map_err(&e)?,
+        nanosec: r.u32().map_err(&e)?,
+        frame_id: r.string().map_err(&e)?.to_owned(),
+        position: r.f64_array().map_err(&e)?,
+        orientation_xyzw: r.f64_array().map_err(&e)?,
+    })
+}
+
 /// Any bus payload the logger records (what its drain thread hands to its write thread).
 ///
 /// Not boxed: the queue between the threads holds the samples by value, so no sample
@@ -439,6 +516,8 @@ pub enum LoggedMessage {
     CmdVel(Twist),
     /// From `/tf`.
     Tf(Vec<Transform>),
+    /// From `/onav/control/goal`.
+    Goal(GoalPose),
 }
 
 impl LoggedMessage {
@@ -452,10 +531,12 @@ impl LoggedMessage {
             Channel::TrialEvents => LoggedMessage::Event(TrialEvent::decode_cdr(data)?),
             Channel::CmdVel => LoggedMessage::CmdVel(Twist::decode_cdr(data)?),
             Channel::Tf => LoggedMessage::Tf(decode_tf(data)?),
+            Channel::Goal => LoggedMessage::Goal(decode_goal(data)?),
         })
     }
 
-    /// The bus payload, for the five onav channels (None for `/cmd_vel` and `/tf`).
+    /// The bus payload, for the five onav channels (None for the derived `/cmd_vel`, `/tf` and
+    /// `/onav/control/goal`).
     pub fn sample(&self) -> Option<Sample> {
         Some(match self {
             LoggedMessage::Mocap(m) => Sample::Mocap(*m),
@@ -463,14 +544,16 @@ impl LoggedMessage {
             LoggedMessage::State(m) => Sample::State(*m),
             LoggedMessage::Timing(m) => Sample::Timing(*m),
             LoggedMessage::Event(m) => Sample::Event(*m),
-            LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) => return None,
+            LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) | LoggedMessage::Goal(_) => {
+                return None
+            }
         })
     }
 }
 
 /// Encodes a bus sample into every channel it is recorded on, as the trial file holds it: its
 /// own channel, and, when `ros_channels` is on, `/tf` from a frame and `/cmd_vel` from a
-/// command. `put` is called once per channel with the CDR bytes (in `buf`, reused). The live
+/// command, and `/onav/control/goal` from a state. `put` is called once per channel with the CDR bytes (in `buf`, reused). The live
 /// viewer (`onav-view`) serves what this gives, so Foxglove sees the same topics, schemas and
 /// bytes live as in a recorded trial.
 pub fn encode_channels(
@@ -500,6 +583,10 @@ pub fn encode_channels(
         Sample::State(state) => {
             state.encode_cdr(buf);
             put(Channel::ControlState, buf);
+            if ros_channels {
+                encode_goal(state, tf_frame_id, buf);
+                put(Channel::Goal, buf);
+            }
         }
         Sample::Timing(timing) => {
             timing.encode_cdr(buf);
@@ -573,6 +660,10 @@ pub(crate) mod tests {
             robot_theta: 2.0f64.sqrt(),
             mode: DriveMode::Run as u32,
             candidates: 2,
+            tanh_z: (0.1f64 + 0.2).tanh(),
+            u_star: 5.0,
+            goal_x: -0.0,
+            goal_y: 6.1,
         }
     }
 
@@ -603,6 +694,7 @@ pub(crate) mod tests {
             publish_ns: base + 80_000,
             overruns: 3,
             input_gaps: u64::MAX,
+            lateness_ns: 50_000,
         }
     }
 
@@ -887,6 +979,10 @@ pub(crate) mod tests {
             w.f64(p.robot_theta);
             w.u32(p.mode);
             w.u32(p.candidates);
+            w.f64(p.tanh_z);
+            w.f64(p.u_star);
+            w.f64(p.goal_x);
+            w.f64(p.goal_y);
         }
 
         /// The old hand-written encoder of TickTiming.
@@ -902,6 +998,7 @@ pub(crate) mod tests {
             w.u64(p.publish_ns);
             w.u64(p.overruns);
             w.u64(p.input_gaps);
+            w.u64(p.lateness_ns);
         }
 
         /// The old hand-written decoder of MocapFrame.
@@ -965,6 +1062,10 @@ pub(crate) mod tests {
                 robot_theta: r.f64().ok()?,
                 mode: r.u32().ok()?,
                 candidates: r.u32().ok()?,
+                tanh_z: r.f64().ok()?,
+                u_star: r.f64().ok()?,
+                goal_x: r.f64().ok()?,
+                goal_y: r.f64().ok()?,
             })
         }
 
@@ -982,6 +1083,7 @@ pub(crate) mod tests {
                 publish_ns: r.u64().ok()?,
                 overruns: r.u64().ok()?,
                 input_gaps: r.u64().ok()?,
+                lateness_ns: r.u64().ok()?,
             })
         }
 
@@ -1111,6 +1213,10 @@ pub(crate) mod tests {
             "uint32 mode\n",
             "# How many humans were candidates (in range, in view, approaching).\n",
             "uint32 candidates\n",
+            "float64 tanh_z\n",
+            "float64 u_star\n",
+            "float64 goal_x\n",
+            "float64 goal_y\n",
         );
 
         /// `onav_msgs/msg/TickTiming`.
@@ -1136,6 +1242,7 @@ pub(crate) mod tests {
             "uint64 overruns\n",
             "# Mocap frames lost by the loop's subscriber (seq gaps) since start.\n",
             "uint64 input_gaps\n",
+            "uint64 lateness_ns\n",
         );
 
         /// `onav_msgs/msg/TrialEvent`.
@@ -1313,6 +1420,10 @@ pub(crate) mod tests {
             robot_theta: noise.float(),
             mode: noise.below(6) as u32,
             candidates: noise.next() as u32,
+            tanh_z: noise.float(),
+            u_star: noise.float(),
+            goal_x: noise.float(),
+            goal_y: noise.float(),
         }
     }
 
@@ -1328,6 +1439,7 @@ pub(crate) mod tests {
             publish_ns: noise.next(),
             overruns: noise.next(),
             input_gaps: noise.next(),
+            lateness_ns: noise.next(),
         }
     }
 

@@ -27,9 +27,9 @@
 
 use crate::meta::{trial_file_name, utc_text, TrialMeta, TrialStart};
 use crate::options::{OptionsError, WriterOptions};
-use crate::schema::{encode_tf, Channel, Logged, Sample, Twist};
+use crate::schema::{encode_goal, encode_tf, Channel, Logged, Sample, Twist};
 use crate::schema::{MESSAGE_ENCODING, SCHEMA_ENCODING};
-use onav_bus::{DriveCommand, MocapFrame};
+use onav_bus::{DriveCommand, MocapFrame, NavState};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -129,7 +129,7 @@ pub struct TrialSummary {
     /// The file.
     pub path: PathBuf,
     /// Counts per channel, indexed by [`Channel::index`].
-    pub counts: [ChannelCounts; 7],
+    pub counts: [ChannelCounts; 8],
 }
 
 impl TrialSummary {
@@ -191,10 +191,10 @@ impl Sink for std::io::Cursor<Vec<u8>> {
 pub struct TrialWriter<W: Sink = BufWriter<File>> {
     path: PathBuf,
     mcap: mcap::Writer<W>,
-    channel_ids: [u16; 7],
+    channel_ids: [u16; 8],
     buf: Vec<u8>,
-    counts: [ChannelCounts; 7],
-    gaps: [GapTracker; 7],
+    counts: [ChannelCounts; 8],
+    gaps: [GapTracker; 8],
     options: WriterOptions,
     flush_interval_ns: u64,
     last_flush_ns: u64,
@@ -285,7 +285,7 @@ impl<W: Sink> TrialWriter<W> {
             .compression_threads(0);
         let fail = |e| WriteError::from_mcap(&path, e);
         let mut mcap = mcap_options.create(sink).map_err(fail)?;
-        let mut channel_ids = [0u16; 7];
+        let mut channel_ids = [0u16; 8];
         for channel in Channel::ALL {
             let schema = mcap
                 .add_schema(
@@ -352,8 +352,8 @@ impl<W: Sink> TrialWriter<W> {
             mcap,
             channel_ids,
             buf: Vec::with_capacity(4096),
-            counts: [ChannelCounts::default(); 7],
-            gaps: [GapTracker::default(); 7],
+            counts: [ChannelCounts::default(); 8],
+            gaps: [GapTracker::default(); 8],
             flush_interval_ns: options.flush_ms * 1_000_000,
             options: options.clone(),
             last_flush_ns: start_monotonic_ns,
@@ -375,7 +375,7 @@ impl<W: Sink> TrialWriter<W> {
     }
 
     /// The counts so far, indexed by [`Channel::index`].
-    pub fn counts(&self) -> &[ChannelCounts; 7] {
+    pub fn counts(&self) -> &[ChannelCounts; 8] {
         &self.counts
     }
 
@@ -419,6 +419,12 @@ impl<W: Sink> TrialWriter<W> {
                     if let Some(cmd) = as_cmd(msg) {
                         Twist::from_command(cmd).encode_cdr(&mut self.buf);
                         self.put(Channel::CmdVel, 0, seq, time)?;
+                    }
+                }
+                Channel::ControlState => {
+                    if let Some(state) = as_state(msg) {
+                        encode_goal(state, &self.options.tf_frame_id, &mut self.buf);
+                        self.put(Channel::Goal, 0, seq, time)?;
                     }
                 }
                 _ => {}
@@ -548,6 +554,11 @@ fn as_frame<M: Logged>(msg: &M) -> Option<&MocapFrame> {
     (msg as &dyn std::any::Any).downcast_ref::<MocapFrame>()
 }
 
+/// The state, when `M` is [`NavState`].
+fn as_state<M: Logged>(msg: &M) -> Option<&NavState> {
+    (msg as &dyn std::any::Any).downcast_ref::<NavState>()
+}
+
 /// The command, when `M` is [`DriveCommand`].
 fn as_cmd<M: Logged>(msg: &M) -> Option<&DriveCommand> {
     (msg as &dyn std::any::Any).downcast_ref::<DriveCommand>()
@@ -655,9 +666,11 @@ mod tests {
         assert_eq!(first.channel, Channel::MocapFrames);
         assert_eq!(first.log_time, sample_frame(0).publish_time_ns);
         assert_eq!(first.publish_time, first.log_time);
-        assert_eq!(reader.by_ref().count(), 50 * 6 + 1 - 1);
+        // Seven channels of 50 (frames, /tf, commands, /cmd_vel, states, goals, timings) and
+        // one event, the first message taken above.
+        assert_eq!(reader.by_ref().count(), 50 * 7 + 1 - 1);
         assert!(reader.recovery().complete);
-        assert_eq!(reader.recovery().messages(), 301);
+        assert_eq!(reader.recovery().messages(), 351);
     }
 
     #[test]
@@ -717,7 +730,7 @@ mod tests {
         let got = TrialReader::new(&bytes[..], Select::ALL)
             .filter_map(Result::ok)
             .count();
-        assert_eq!(got, 2);
+        assert_eq!(got, 4, "two states and their goals");
         w.finish().unwrap();
     }
 

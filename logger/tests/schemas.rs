@@ -622,7 +622,7 @@ fn any_state() -> impl Strategy<Value = NavState> {
     (
         [any::<u64>(), any::<u64>(), any::<u64>()],
         prop::array::uniform9(any_f64()),
-        prop::array::uniform3(any_f64()),
+        prop::array::uniform7(any_f64()),
         any::<i64>(),
         any::<u32>(),
         any::<u32>(),
@@ -644,12 +644,16 @@ fn any_state() -> impl Strategy<Value = NavState> {
                 robot_theta: a[8],
                 mode,
                 candidates: candidates ^ b[0].to_bits() as u32,
+                tanh_z: b[1],
+                u_star: b[2],
+                goal_x: b[3],
+                goal_y: b[4],
             },
         )
 }
 
 fn any_timing() -> impl Strategy<Value = TickTiming> {
-    prop::array::uniform10(any::<u64>()).prop_map(|t| TickTiming {
+    prop::array::uniform11(any::<u64>()).prop_map(|t| TickTiming {
         seq: t[0],
         tick: t[1],
         deadline_ns: t[2],
@@ -660,6 +664,7 @@ fn any_timing() -> impl Strategy<Value = TickTiming> {
         publish_ns: t[7],
         overruns: t[8],
         input_gaps: t[9],
+        lateness_ns: t[10],
     })
 }
 

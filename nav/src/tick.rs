@@ -120,6 +120,10 @@ impl LoopLaw {
             nav.robot_theta = held.robot.theta;
         }
         nav.mode = command.mode;
+        nav.tanh_z = libm::tanh(nav.z);
+        nav.u_star = params.critical_attention();
+        nav.goal_x = goal.x;
+        nav.goal_y = goal.y;
         LawTick {
             command,
             nav,

@@ -415,6 +415,7 @@ impl<S: Service> LiveLoop<S> {
             publish_ns,
             overruns,
             input_gaps: self.frames.gaps(),
+            lateness_ns: wake_ns.saturating_sub(deadline_ns),
             ..TickTiming::default()
         };
         self.timing.publish(&mut timing)?;

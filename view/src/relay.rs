@@ -194,11 +194,14 @@ fn head_len(buf: &[u8]) -> Option<usize> {
     buf.windows(4).position(|w| w == b"\r\n\r\n").map(|i| i + 4)
 }
 
+/// Every client so far, with a handle on its socket (to disconnect it at the stop).
+type Clients = Arc<Mutex<Vec<(Arc<ClientStats>, TcpStream)>>>;
+
 /// The relay (see the module docs): listening, with its clients.
 pub struct Relay {
     addr: SocketAddr,
     stopping: Arc<AtomicBool>,
-    clients: Arc<Mutex<Vec<(Arc<ClientStats>, TcpStream)>>>,
+    clients: Clients,
     accept: Option<JoinHandle<()>>,
 }
 
@@ -214,7 +217,7 @@ impl Relay {
         let listener = TcpListener::bind(bind)?;
         let addr = listener.local_addr()?;
         let stopping = Arc::new(AtomicBool::new(false));
-        let clients: Arc<Mutex<Vec<(Arc<ClientStats>, TcpStream)>>> = Arc::default();
+        let clients: Clients = Arc::default();
         let accept = {
             let (stopping, clients) = (stopping.clone(), clients.clone());
             std::thread::Builder::new()

@@ -115,6 +115,10 @@ pub fn state(seq: u64) -> NavState {
         robot_theta: 0.0,
         mode: DriveMode::Run as u32,
         candidates: 1,
+        tanh_z: (0.1f64 + 0.2).tanh(),
+        u_star: 5.0,
+        goal_x: 0.0,
+        goal_y: 6.1,
     }
 }
 
@@ -131,6 +135,7 @@ pub fn timing(seq: u64) -> TickTiming {
         publish_ns: t + 95_000,
         overruns: 0,
         input_gaps: 0,
+        lateness_ns: 30_000,
     }
 }
 
