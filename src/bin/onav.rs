@@ -1,5 +1,6 @@
 //! `onav`: start, supervise and stop the processes of a stack configuration (the body is
-//! `onav_launch::run`; this is its arguments, the Ctrl-C handler and the exit code).
+//! `onav_launch::run`; this is its arguments, the Ctrl-C handler and the exit code), and
+//! `onav top`, the terminal monitor of a running stack (`onav_top::run`).
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -36,6 +37,16 @@ enum Cmd {
         #[arg(long, default_value_t = 20.0)]
         ready_timeout: f64,
     },
+    /// Watch a running stack in this terminal (rates, gaps, the loop's lateness, the law, the
+    /// processes); q quits.
+    Top {
+        /// The stack's iceoryx2 prefix [default: ONAV_IOX_PREFIX, else onav_].
+        #[arg(long)]
+        prefix: Option<String>,
+        /// Milliseconds between two screens.
+        #[arg(long, default_value_t = 250)]
+        refresh_ms: u64,
+    },
     /// Print the embedded default configuration.
     ShowDefault,
 }
@@ -43,6 +54,18 @@ enum Cmd {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Cmd::Top { prefix, refresh_ms } => {
+            let prefix = prefix.unwrap_or_else(onav_bus::ipc::run_prefix);
+            let stopping = Arc::new(AtomicBool::new(false));
+            {
+                let stopping = stopping.clone();
+                ctrlc::set_handler(move || stopping.store(true, Ordering::SeqCst))
+                    .context("installing the signal handler")?;
+            }
+            let refresh = Duration::from_millis(refresh_ms.clamp(50, 10_000));
+            onav_top::run(&prefix, refresh, &stopping)?;
+            Ok(())
+        }
         Cmd::ShowDefault => {
             print!("{}", onav_launch::EMBEDDED_SIM);
             Ok(())
