@@ -14,7 +14,9 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use onav_bus::ipc::Bus;
 use onav_bus::monotonic_ns;
 use onav_logger::read::channel_counts;
-use onav_replay::bench::{run_bench, summary_table, write_outputs, BenchOptions};
+use onav_replay::bench::{
+    compare_view, run_bench, summary_table, view_table, write_outputs, BenchOptions,
+};
 use onav_replay::play::{play, PlayOptions, Progress};
 use onav_replay::resim::{resim, Verdict};
 use onav_replay::source::{open_source, survey, SourceKind};
@@ -101,6 +103,15 @@ enum Cmd {
         /// Also run onav-logger, recording into OUT/trial/ (for a soak with the logger on).
         #[arg(long)]
         with_logger: bool,
+        /// Compare the loop's timing with and without someone watching: --rounds rounds, each
+        /// a run without and a run with onav-view (one client reading every channel) and onav
+        /// top (in a pseudo-terminal), in alternating order; writes OUT/view-comparison.json
+        /// and each run's report in OUT/round-N-{bare,view}/.
+        #[arg(long)]
+        with_view: bool,
+        /// Rounds of --with-view.
+        #[arg(long, default_value_t = 4)]
+        rounds: usize,
     },
     /// Recompute every logged tick from the frame it used and compare with the log, bit for bit.
     Resim {
@@ -236,6 +247,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             no_cyclictest,
             looped,
             with_logger,
+            with_view,
+            rounds,
         } => {
             let mut options = BenchOptions::new(trial, out);
             options.rate_hz = rate_hz;
@@ -253,6 +266,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let stop = stop_flag()?;
             let (frames, _) = survey(&options.trial, 100.0)?;
             let progress = bar(frames, "frames");
+            if with_view {
+                let comparison = compare_view(&options, rounds, &stop, |p| show(&progress, p))?;
+                progress.finish_and_clear();
+                let path = options.out.join("view-comparison.json");
+                std::fs::write(&path, serde_json::to_vec_pretty(&comparison)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                print!("{}", view_table(&comparison));
+                println!("wrote {}", path.display());
+                return Ok(ExitCode::SUCCESS);
+            }
             // The files of the bench's own iceoryx2 prefix are gone when it returns.
             let run = run_bench(&options, &stop, |p| show(&progress, p))?;
             progress.finish_and_clear();

@@ -7,10 +7,12 @@
 //! - [`relay`]: a bounded queue of its own for every client, in front of the SDK's server, that
 //!   drops and counts what a slow client cannot take.
 //! - [`run`](mod@run): the process body: the bus drained and handed to the SDK's channels.
+//! - [`client`]: a plain client (subscribes to everything, counts), for the benchmark.
 //!
 //! The channel table, the schemas and the encoders are the logger's
 //! ([`onav_logger::schema`]): one place says which topics exist and how they are encoded.
 
+pub mod client;
 pub mod config;
 pub mod relay;
 pub mod run;

@@ -29,6 +29,11 @@
 //! (the run's `[loop]` table) attached, so the loop's timing is measured with the logger on, as
 //! in the lab, and the benchmark's own log can be re-simulated (`onav-replay resim`).
 //!
+//! `--with-view` also starts `onav-view` (any free port) with one client reading every
+//! channel ([`onav_view::client`]) and `onav top` in a pseudo-terminal, so the loop's timing is
+//! measured with someone watching; [`compare_view`] runs rounds with and without them,
+//! interleaved, and reports the jitter ratio of each condition and its spread.
+//!
 //! `jitter_ratio_p99` and `jitter_ratio_p999` are the loop's lateness percentiles over the
 //! baseline's: benchmark figures, never test assertions.
 //!
@@ -60,7 +65,7 @@ pub use report::{summary_table, write_outputs, BenchReport, BenchRun, Drops, Set
 use measure::{
     measure_baseline, play_trial, run_cyclictest, settle, warm_up, Collector, LoopMeasures,
 };
-use processes::{start_logger, start_loop};
+use processes::{start_logger, start_loop, start_watchers};
 
 /// The benchmark failed.
 #[derive(Debug, thiserror::Error)]
@@ -136,6 +141,11 @@ pub fn run_bench(
     } else {
         None
     };
+    let watchers = if options.with_view && !options.attach {
+        Some(start_watchers(options, &own_prefix)?)
+    } else {
+        None
+    };
     let (prefix, process) = if options.attach {
         (run_prefix(), None)
     } else {
@@ -157,6 +167,7 @@ pub fn run_bench(
         p.stop(options.timeout);
     }
     let logger_ran = logger.is_some();
+    let view_client = watchers.map(|w| w.stop(options.timeout));
     if let Some(l) = logger {
         l.stop(options.timeout);
     }
@@ -181,6 +192,182 @@ pub fn run_bench(
         bus_gaps: (collector.cmds.gaps(), collector.timings.gaps()),
         rt_line,
         with_logger: logger_ran,
+        view_client,
     };
     Ok(measured.into_run(options, (!options.attach).then_some(prefix)))
+}
+
+/// One round of [`compare_view`]: the loop's jitter ratio (lateness over the bare timer's, p99
+/// and p99.9) without and with the watchers, measured back to back.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ViewRound {
+    /// The round (0-based); even rounds run without the watchers first, odd ones with.
+    pub round: usize,
+    /// p99 jitter ratio without the watchers.
+    pub without_p99: Option<f64>,
+    /// p99 jitter ratio with them.
+    pub with_p99: Option<f64>,
+    /// p99.9 jitter ratio without.
+    pub without_p999: Option<f64>,
+    /// p99.9 jitter ratio with.
+    pub with_p999: Option<f64>,
+    /// The loop's overruns without / with.
+    pub overruns: (u64, u64),
+    /// Messages the viewer's client received (with), all topics.
+    pub client_messages: u64,
+}
+
+/// The spread of one condition over the rounds.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Spread {
+    /// Median.
+    pub median: f64,
+    /// Smallest.
+    pub min: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Spread {
+    fn of(values: impl Iterator<Item = Option<f64>>) -> Option<Spread> {
+        let mut v: Vec<f64> = values.flatten().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            (v[n / 2 - 1] + v[n / 2]) / 2.0
+        };
+        Some(Spread {
+            median,
+            min: v[0],
+            max: v[n - 1],
+        })
+    }
+}
+
+/// `DIR/view-comparison.json`: every round, and each condition's spread.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ViewComparison {
+    /// Every round.
+    pub rounds: Vec<ViewRound>,
+    /// p99 jitter ratio without the watchers, over the rounds.
+    pub without_p99: Option<Spread>,
+    /// p99 jitter ratio with them.
+    pub with_p99: Option<Spread>,
+    /// p99.9 without.
+    pub without_p999: Option<Spread>,
+    /// p99.9 with.
+    pub with_p999: Option<Spread>,
+    /// Median p99 ratio with / median without (the figure the issue bounds at 1.1).
+    pub with_over_without_p99: Option<f64>,
+    /// The same at p99.9.
+    pub with_over_without_p999: Option<f64>,
+}
+
+/// The loop's timing with and without someone watching (`--with-view`): `rounds` rounds, each
+/// one run without the watchers and one with them ([`BenchOptions::with_view`]), in
+/// alternating order so a drift of the machine's load falls on both; each run's report goes to
+/// `DIR/round-N-{bare,view}/`.
+pub fn compare_view(
+    options: &BenchOptions,
+    rounds: usize,
+    stop: &AtomicBool,
+    mut progress: impl FnMut(&Progress),
+) -> Result<ViewComparison, BenchError> {
+    use std::sync::atomic::Ordering;
+    let mut out = Vec::new();
+    for round in 0..rounds.max(1) {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let order = if round % 2 == 0 {
+            [false, true]
+        } else {
+            [true, false]
+        };
+        let mut runs: [Option<BenchReport>; 2] = [None, None];
+        for with in order {
+            let mut o = options.clone();
+            o.with_view = with;
+            o.out = options.out.join(format!(
+                "round-{round}-{}",
+                if with { "view" } else { "bare" }
+            ));
+            let run = run_bench(&o, stop, &mut progress)?;
+            write_outputs(&run, &o.out)?;
+            runs[usize::from(with)] = Some(run.report);
+        }
+        let [Some(bare), Some(view)] = runs else {
+            break;
+        };
+        let client_messages = match &view.view_client {
+            Some(Ok(m)) => m.values().sum(),
+            _ => 0,
+        };
+        out.push(ViewRound {
+            round,
+            without_p99: bare.jitter_ratio_p99,
+            with_p99: view.jitter_ratio_p99,
+            without_p999: bare.jitter_ratio_p999,
+            with_p999: view.jitter_ratio_p999,
+            overruns: (bare.overruns, view.overruns),
+            client_messages,
+        });
+    }
+    let spread = |f: fn(&ViewRound) -> Option<f64>| Spread::of(out.iter().map(f));
+    let (wo99, wi99) = (spread(|r| r.without_p99), spread(|r| r.with_p99));
+    let (wo999, wi999) = (spread(|r| r.without_p999), spread(|r| r.with_p999));
+    let over = |a: Option<Spread>, b: Option<Spread>| Some(b?.median / a?.median);
+    Ok(ViewComparison {
+        with_over_without_p99: over(wo99, wi99),
+        with_over_without_p999: over(wo999, wi999),
+        without_p99: wo99,
+        with_p99: wi99,
+        without_p999: wo999,
+        with_p999: wi999,
+        rounds: out,
+    })
+}
+
+/// The comparison as a table for stdout.
+pub fn view_table(c: &ViewComparison) -> String {
+    let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.2}"));
+    let mut s = String::from(
+        "round | p99 ratio bare | p99 ratio view | p99.9 bare | p99.9 view | overruns bare/view | client msgs\n",
+    );
+    for r in &c.rounds {
+        s += &format!(
+            "{} | {} | {} | {} | {} | {}/{} | {}\n",
+            r.round,
+            f(r.without_p99),
+            f(r.with_p99),
+            f(r.without_p999),
+            f(r.with_p999),
+            r.overruns.0,
+            r.overruns.1,
+            r.client_messages
+        );
+    }
+    let sp = |s: Option<Spread>| {
+        s.map_or("-".to_owned(), |s| {
+            format!("{:.2} (min {:.2}, max {:.2})", s.median, s.min, s.max)
+        })
+    };
+    s += &format!(
+        "p99 jitter ratio: bare {}, view {}; view/bare {}\n",
+        sp(c.without_p99),
+        sp(c.with_p99),
+        f(c.with_over_without_p99)
+    );
+    s += &format!(
+        "p99.9 jitter ratio: bare {}, view {}; view/bare {}\n",
+        sp(c.without_p999),
+        sp(c.with_p999),
+        f(c.with_over_without_p999)
+    );
+    s
 }

@@ -41,6 +41,9 @@ pub struct BenchOptions {
     pub looped: bool,
     /// Also start `onav-logger` (next to this executable), recording into `DIR/trial/`.
     pub with_logger: bool,
+    /// Also start `onav-view` with one client reading every channel, and `onav top` in a
+    /// pseudo-terminal, both attached to the loop's bus.
+    pub with_view: bool,
     /// Bounded waits (READY, warm-up, the loop's exit).
     pub timeout: Duration,
 }
@@ -63,6 +66,7 @@ impl BenchOptions {
             cyclictest: true,
             looped: false,
             with_logger: false,
+            with_view: false,
             timeout: Duration::from_secs(20),
         }
     }

@@ -1,8 +1,12 @@
 //! The processes the bench starts, on [`onav_proc`]: the loop under test and, with
-//! `--with-logger`, the logger, both under the bench's own iceoryx2 prefix.
+//! `--with-logger`, the logger, and with `--with-view` the live viewer (one client reading every
+//! channel) and `onav top` (in a pseudo-terminal, by `script`), all under the bench's own
+//! iceoryx2 prefix.
 
 use std::ffi::OsString;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use onav_proc::{Output, Process, Spec};
@@ -71,6 +75,66 @@ pub(super) fn start_loop(
         "onav-loop-bench".into(),
     ];
     BenchProcess::start("onav-loop", &exe, &args, prefix, options.timeout)
+}
+
+/// The live viewer with one client, and `onav top`, watching the loop (`--with-view`).
+pub(super) struct Watchers {
+    view: BenchProcess,
+    top: Process,
+    client_stop: Arc<AtomicBool>,
+    client: std::thread::JoinHandle<Result<onav_view::client::Received, String>>,
+}
+
+impl Watchers {
+    /// Stops the client, `onav top` and the viewer; what the client received, or why it
+    /// failed.
+    pub(super) fn stop(mut self, timeout: Duration) -> Result<onav_view::client::Received, String> {
+        self.client_stop.store(true, Ordering::Relaxed);
+        let received = self
+            .client
+            .join()
+            .unwrap_or_else(|_| Err("the client thread panicked".into()));
+        let _ = self.top.stop(timeout);
+        self.view.stop(timeout);
+        received
+    }
+}
+
+/// Starts `onav-view` (next to this executable, any free port) with one client reading every
+/// channel, and `onav top` in an 80 x 24 pseudo-terminal (`script`, util-linux), under
+/// `prefix`.
+pub(super) fn start_watchers(options: &BenchOptions, prefix: &str) -> Result<Watchers, BenchError> {
+    let exe = default_loop_exe().with_file_name("onav-view");
+    let args = ["--port".into(), "0".into()];
+    let view = BenchProcess::start("onav-view", &exe, &args, prefix, options.timeout)?;
+    let addr = view
+        .process
+        .stdout()
+        .all()
+        .iter()
+        .find_map(|l| l.strip_prefix("VIEW listening ws://")?.parse().ok())
+        .ok_or_else(|| BenchError::Config("onav-view did not say where it listens".into()))?;
+    let client_stop = Arc::new(AtomicBool::new(false));
+    let client = {
+        let stop = client_stop.clone();
+        std::thread::spawn(move || onav_view::client::watch(addr, &stop).map_err(|e| e.to_string()))
+    };
+    let onav = default_loop_exe().with_file_name("onav");
+    let command = format!(
+        "stty cols 80 rows 24; exec '{}' top --prefix '{prefix}'",
+        onav.to_string_lossy().replace('\'', "'\\''")
+    );
+    let spec = Spec::new("onav-top", "script")
+        .args(["-qfec", &command, "/dev/null"])
+        .stdout(Output::keep())
+        .stderr(Output::keep());
+    let top = Process::spawn(&spec)?;
+    Ok(Watchers {
+        view,
+        top,
+        client_stop,
+        client,
+    })
 }
 
 /// Starts `onav-logger` (next to this executable) under `prefix`, recording into `DIR/trial/`

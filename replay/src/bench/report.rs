@@ -175,6 +175,10 @@ pub struct BenchReport {
     pub looped: bool,
     /// `onav-logger` recorded during the run (`--with-logger`).
     pub with_logger: bool,
+    /// `onav-view` with one client, and `onav top`, watched the run (`--with-view`): the
+    /// messages the client received per topic, or why it failed. Absent without.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub view_client: Option<Result<std::collections::BTreeMap<String, u64>, String>>,
     /// The trial file was read to its end magic (false: an unfinished file whose closed chunks
     /// were played, or `--duration` stopped before the end).
     pub trial_complete: bool,
@@ -212,6 +216,8 @@ pub(super) struct Measured {
     /// The loop's `rt:` line (None with `--attach`).
     pub(super) rt_line: Option<String>,
     pub(super) with_logger: bool,
+    /// What the `--with-view` client received (None without).
+    pub(super) view_client: Option<Result<onav_view::client::Received, String>>,
 }
 
 impl Measured {
@@ -227,6 +233,7 @@ impl Measured {
             bus_gaps: (cmd_gaps, timing_gaps),
             rt_line,
             with_logger,
+            view_client,
         } = self;
         let lat = Summary::of(&measures.lateness);
         let base_s = Summary::of(&baseline.lateness);
@@ -266,6 +273,7 @@ impl Measured {
             player_cpu,
             looped: options.looped,
             with_logger,
+            view_client: view_client.map(|r| r.map(|got| got.messages)),
         };
         let mut histograms = vec![
             ("hop", measures.hop),
