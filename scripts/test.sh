@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The README's test command: makes the Python venv with the independent MCAP readers
-# (and the DDS peer), runs every test of the workspace, and fails if the run left iceoryx2
+# (and the DDS peer) and installs the Node packages of tests/node (Foxglove's own client), runs
+# every test of the workspace, and fails if the run left iceoryx2
 # files behind (in /dev/shm or /tmp/iceoryx2: counted before and after).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,6 +13,11 @@ if ! cmp -s scripts/requirements-test.txt "$venv/.onav-requirements"; then
   cp scripts/requirements-test.txt "$venv/.onav-requirements"
 fi
 export ONAV_PYTHON="$venv/bin/python"
+# Foxglove's own JavaScript client libraries for the live-view tests (Node 20), pinned by
+# tests/node/package-lock.json; installed again when the lock file changed.
+if ! cmp -s tests/node/package-lock.json tests/node/node_modules/.onav-lock; then
+  (cd tests/node && npm ci --no-audit --no-fund --silent && cp package-lock.json node_modules/.onav-lock)
+fi
 
 # What iceoryx2 keeps on this host (its shared memory in /dev/shm, its records under
 # /tmp/iceoryx2), by path, except the two record folders iceoryx2 makes once for everyone.
