@@ -63,20 +63,28 @@ impl Drop for Tmux {
     }
 }
 
+/// The words of a screen line, the box's borders taken out.
+fn words(line: &str) -> Vec<String> {
+    line.replace(['│', '┌', '┐', '└', '┘', '─'], " ")
+        .split_whitespace()
+        .map(str::to_owned)
+        .collect()
+}
+
 /// The rate shown for `topic` (the number after it on its row).
 fn rate_of(screen: &str, topic: &str) -> Option<f64> {
     let line = screen.lines().find(|l| l.contains(topic))?;
-    let mut words = line.split_whitespace().skip_while(|w| *w != topic);
+    let words = words(line);
+    let mut words = words.iter().skip_while(|w| *w != topic);
     words.next()?;
     words.next()?.parse().ok()
 }
 
 /// Whether a process row shows `name` in `state`.
 fn process_in(screen: &str, name: &str, state: &str) -> bool {
-    screen.lines().any(|l| {
-        let w: Vec<&str> = l.split_whitespace().collect();
-        w.windows(2).any(|p| p == [name, state])
-    })
+    screen
+        .lines()
+        .any(|l| words(l).windows(2).any(|p| p == [name, state]))
 }
 
 fn shell_quote(p: &Path) -> String {
@@ -137,7 +145,7 @@ fn onav_top_shows_the_rates_the_mode_and_the_processes_in_80_by_24_and_quits_on_
     assert!(seen, "onav top did not show the running stack:\n{screen}");
     eprintln!("onav top, 80 x 24:\n{screen}");
     for want in [
-        "lateness, last 10 s",
+        "lateness over 10 s",
         "p99",
         "overruns",
         "watchdog ok",

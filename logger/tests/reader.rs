@@ -48,11 +48,12 @@ fn a_finished_file_reads_the_same_streamed_whole_and_by_its_head() {
     let recovery = reader.recovery().clone();
     assert!(recovery.complete, "{recovery}");
     assert_eq!(recovery.error, None);
-    assert_eq!(streamed.len(), 600);
-    assert_eq!(recovery.to_string(), "read 600 messages (file complete)");
+    // 100 each of seven channels (the states' goals included).
+    assert_eq!(streamed.len(), 700);
+    assert_eq!(recovery.to_string(), "read 700 messages (file complete)");
     let trial = read_trial(&path).unwrap();
     assert!(trial.complete);
-    assert_eq!(trial.messages(), 600);
+    assert_eq!(trial.messages(), 700);
     assert_eq!(trial.states[42], state(42));
     assert_eq!(trial.frames[99], frame(99));
     assert_eq!(&trial.metadata, reader.metadata());
@@ -182,7 +183,8 @@ fn a_file_cut_by_sigkill_mid_chunk_streams_to_its_last_closed_chunk_and_recovers
         onav["start_time_utc"],
         head.onav().unwrap()["start_time_utc"]
     );
-    assert_eq!(onav["recovered_messages"], TICKS.to_string());
+    // Each state and its goal.
+    assert_eq!(onav["recovered_messages"], (2 * TICKS).to_string());
     assert_eq!(onav["recovery_error"], *recovery.error.as_ref().unwrap());
     assert_eq!(trial.attachments, head.attachments);
 }

@@ -455,6 +455,10 @@ fn state_value(m: &NavState) -> Value {
         ("robot_theta", f(m.robot_theta)),
         ("mode", u(m.mode)),
         ("candidates", u(m.candidates)),
+        ("tanh_z", f(m.tanh_z)),
+        ("u_star", f(m.u_star)),
+        ("goal_x", f(m.goal_x)),
+        ("goal_y", f(m.goal_y)),
     ])
 }
 
@@ -470,6 +474,7 @@ fn timing_value(m: &TickTiming) -> Value {
         ("publish_ns", u(m.publish_ns)),
         ("overruns", u(m.overruns)),
         ("input_gaps", u(m.input_gaps)),
+        ("lateness_ns", u(m.lateness_ns)),
     ])
 }
 

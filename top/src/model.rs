@@ -118,20 +118,33 @@ pub struct Snapshot {
 struct Rate {
     stamps: VecDeque<u64>,
     received: u64,
+    first: Option<u64>,
 }
 
 impl Rate {
     fn note(&mut self, stamp: u64) {
         self.received += 1;
+        self.first.get_or_insert(stamp);
         self.stamps.push_back(stamp);
     }
 
+    /// Messages per second over the window, or over the time since the first message when
+    /// that is shorter (a channel that just started is not shown slow).
     fn rate(&mut self, now: u64) -> f64 {
         let start = now.saturating_sub(RATE_WINDOW_NS);
         while self.stamps.front().is_some_and(|&t| t < start) {
             self.stamps.pop_front();
         }
-        self.stamps.len() as f64 * 1e9 / RATE_WINDOW_NS as f64
+        let span = self.first.map_or(RATE_WINDOW_NS, |f| {
+            now.saturating_sub(f).clamp(1, RATE_WINDOW_NS)
+        });
+        // Under a tenth of a second the count says little: use the whole window.
+        let span = if span < RATE_WINDOW_NS / 20 {
+            RATE_WINDOW_NS
+        } else {
+            span
+        };
+        self.stamps.len() as f64 * 1e9 / span as f64
     }
 }
 

@@ -4,7 +4,7 @@
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Modifier, Style};
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{Block, Borders, Paragraph, Row, Table};
+use ratatui::widgets::{Block, Borders, Padding, Paragraph, Row, Table};
 use ratatui::Frame;
 
 use crate::model::Snapshot;
@@ -62,9 +62,12 @@ fn render_channels(frame: &mut Frame<'_>, area: Rect, snap: &Snapshot) {
         Constraint::Min(10),
     ];
     frame.render_widget(
-        Table::new(rows, widths)
-            .header(header)
-            .block(Block::new().borders(Borders::ALL).title(" channels ")),
+        Table::new(rows, widths).header(header).block(
+            Block::new()
+                .borders(Borders::ALL)
+                .padding(Padding::horizontal(1))
+                .title(" channels "),
+        ),
         area,
     );
 }
@@ -76,12 +79,9 @@ fn render_timing(frame: &mut Frame<'_>, area: Rect, snap: &Snapshot) {
             Line::raw(format!("p50 {} us  p99 {} us", us(p50), us(p99))),
             Line::raw(format!("max {} us", us(max))),
         ],
-        None => vec![Line::raw("no ticks in the last 10 s"), Line::raw("")],
+        None => vec![Line::raw("no tick in the last 10 s"), Line::raw("")],
     };
-    let mut lines = vec![Line::raw(format!(
-        "lateness, last 10 s ({} ticks):",
-        f.ticks
-    ))];
+    let mut lines = vec![Line::raw(format!("lateness over 10 s ({} ticks)", f.ticks))];
     lines.extend(late);
     lines.push(Line::raw(format!(
         "overruns {}  rate {:.0} Hz",
@@ -89,7 +89,12 @@ fn render_timing(frame: &mut Frame<'_>, area: Rect, snap: &Snapshot) {
         f.rate_hz
     )));
     frame.render_widget(
-        Paragraph::new(lines).block(Block::new().borders(Borders::ALL).title(" loop ")),
+        Paragraph::new(lines).block(
+            Block::new()
+                .borders(Borders::ALL)
+                .padding(Padding::horizontal(1))
+                .title(" loop "),
+        ),
         area,
     );
 }
@@ -107,7 +112,12 @@ fn render_law(frame: &mut Frame<'_>, area: Rect, snap: &Snapshot) {
         Line::raw(format!("focal {}", l.focal)),
     ];
     frame.render_widget(
-        Paragraph::new(lines).block(Block::new().borders(Borders::ALL).title(" law ")),
+        Paragraph::new(lines).block(
+            Block::new()
+                .borders(Borders::ALL)
+                .padding(Padding::horizontal(1))
+                .title(" law "),
+        ),
         area,
     );
 }
@@ -145,6 +155,7 @@ fn render_processes(frame: &mut Frame<'_>, area: Rect, snap: &Snapshot) {
         Table::new(rows, widths).header(header).block(
             Block::new()
                 .borders(Borders::ALL)
+                .padding(Padding::horizontal(1))
                 .title(" processes (as the launcher sees them) "),
         ),
         area,

@@ -149,11 +149,47 @@ struct Subscribers {
     events: Subscriber<onav_bus::TrialEvent>,
 }
 
+/// A per-topic rate cap: on average at most one message per `min_gap_ns` of publish stamps
+/// (each passing message moves the next allowed stamp one gap on, so a 100 Hz topic capped at
+/// 30 Hz passes 30 a second, not every fourth; after a silence it starts afresh, no burst).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RateCap {
+    /// The gap between two messages that pass, ns (None: every message passes).
+    pub min_gap_ns: Option<u64>,
+    /// The earliest stamp the next message may have to pass.
+    pub next_ns: u64,
+}
+
+impl RateCap {
+    /// A cap of `hz` messages per second (None: no cap).
+    pub fn new(hz: Option<f64>) -> RateCap {
+        RateCap {
+            min_gap_ns: hz.map(|hz| (1e9 / hz).round() as u64),
+            next_ns: 0,
+        }
+    }
+
+    /// Whether the message stamped `stamp_ns` passes.
+    pub fn pass(&mut self, stamp_ns: u64) -> bool {
+        let Some(gap) = self.min_gap_ns else {
+            return true;
+        };
+        if stamp_ns < self.next_ns {
+            return false;
+        }
+        self.next_ns = if stamp_ns - self.next_ns > gap {
+            stamp_ns + gap
+        } else {
+            self.next_ns + gap
+        };
+        true
+    }
+}
+
 /// The SDK's channels (None: not served) and what goes out on them.
 struct Outlet {
     channels: [Option<Arc<RawChannel>>; CHANNELS],
-    caps_ns: [Option<u64>; CHANNELS],
-    last_ns: [Option<u64>; CHANNELS],
+    caps: [RateCap; CHANNELS],
     tf_frame_id: String,
     ros_channels: bool,
     wall_offset_ns: i128,
@@ -172,7 +208,7 @@ impl Outlet {
         let meta = PartialMetadata {
             log_time: Some(log_time as u64),
         };
-        let (channels, caps, last) = (&self.channels, &self.caps_ns, &mut self.last_ns);
+        let (channels, caps) = (&self.channels, &mut self.caps);
         let (served, capped) = (&mut self.served, &mut self.capped);
         encode_channels(
             sample,
@@ -182,13 +218,10 @@ impl Outlet {
             |channel, bytes| {
                 let i = channel.index();
                 let Some(out) = &channels[i] else { return };
-                if let (Some(min_gap), Some(prev)) = (caps[i], last[i]) {
-                    if stamp.saturating_sub(prev) < min_gap {
-                        capped[i] += 1;
-                        return;
-                    }
+                if !caps[i].pass(stamp) {
+                    capped[i] += 1;
+                    return;
                 }
-                last[i] = Some(stamp);
                 out.log_with_meta(bytes, meta);
                 served[i] += 1;
             },
@@ -310,10 +343,7 @@ where
 
     let mut outlet = Outlet {
         channels,
-        caps_ns: table
-            .caps()
-            .map(|cap| cap.map(|hz| (1e9 / hz).round() as u64)),
-        last_ns: [None; CHANNELS],
+        caps: table.caps().map(RateCap::new),
         tf_frame_id: table.tf_frame_id.clone(),
         ros_channels: table.ros_channels,
         wall_offset_ns: wall_offset_ns(),
@@ -372,4 +402,22 @@ fn drain_loop(
     }
     subs.drain(outlet)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_capped_topic_passes_one_message_per_period_of_publish_stamps() {
+        // 100 Hz published, capped at 30 Hz: one in every 33.3 ms passes.
+        let mut cap = RateCap::new(Some(30.0));
+        let passed = (0..1000u64)
+            .filter(|k| cap.pass(1_000_000_000 + k * 10_000_000))
+            .count();
+        // 30 a second over the 10 s.
+        assert!((299..=301).contains(&passed), "{passed}");
+        let mut free = RateCap::new(None);
+        assert!((0..1000u64).all(|k| free.pass(k)));
+    }
 }
