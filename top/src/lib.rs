@@ -24,6 +24,40 @@ use std::time::{Duration, Instant};
 
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 
+/// What the terminal has for us.
+enum Input {
+    /// Nothing within the wait.
+    None,
+    /// Bytes to read.
+    Ready,
+    /// The terminal is gone (hang-up, error, or the end of input).
+    HungUp,
+}
+
+/// Waits up to `timeout` for input on stdin (the terminal).
+fn wait_for_input(timeout: Duration) -> Input {
+    let mut fd = libc::pollfd {
+        fd: libc::STDIN_FILENO,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
+    // SAFETY: poll(2) on one pollfd that lives on this stack frame for the call.
+    let n = unsafe { libc::poll(&mut fd, 1, ms) };
+    if n < 0 {
+        // EINTR (a signal: the stop flag is looked at next) or a real error: no input now.
+        return Input::None;
+    }
+    if fd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+        return Input::HungUp;
+    }
+    if fd.revents & libc::POLLIN != 0 {
+        Input::Ready
+    } else {
+        Input::None
+    }
+}
+
 /// How often the bus is drained between two screens.
 const DRAIN: Duration = Duration::from_millis(50);
 
@@ -63,8 +97,15 @@ fn watch(
             terminal.draw(|f| ui::render(f, &snap))?;
             next_screen = Instant::now() + refresh;
         }
-        // Keys, or the next drain of the bus, whichever comes first.
-        if event::poll(DRAIN)? {
+        // Keys, or the next drain of the bus, whichever comes first. The terminal is watched
+        // with poll(2) first: when it hangs up (the ssh session or the tmux pane is gone),
+        // crossterm's own poll would spin on the end of input and never return.
+        match wait_for_input(DRAIN) {
+            Input::HungUp => break,
+            Input::None => continue,
+            Input::Ready => {}
+        }
+        if event::poll(Duration::ZERO)? {
             if let Event::Key(key) = event::read()? {
                 let ctrl_c =
                     key.code == KeyCode::Char('c') && key.modifiers.contains(KeyModifiers::CONTROL);
