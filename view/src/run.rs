@@ -8,8 +8,10 @@
 //! (`RawChannel::log_with_meta`, which never blocks: it try-sends into bounded per-client
 //! queues). It never waits on a client. A rate-capped topic (`[view.rate_hz]`) passes at most
 //! one message per 1/cap seconds of publish stamps; the rest are counted as capped. The log
-//! time of every message is its publish stamp moved to wall clock by one offset measured at
-//! start (the clock Foxglove shows). Nothing is encoded while no client is subscribed.
+//! time of every message is the one the trial file gives it (its publish stamp,
+//! [`sample_stamp_ns`]), so the header stamps of `/tf` and the goal agree with the log times
+//! live as they do in the file, and a panel behaves the same on both. Nothing is encoded while
+//! no client is subscribed.
 //!
 //! The viewer only reads: its subscribers are the bus's ordinary ones (a full buffer loses its
 //! oldest sample, counted as a gap, and the publisher never waits), so neither a slow viewer
@@ -192,7 +194,6 @@ struct Outlet {
     caps: [RateCap; CHANNELS],
     tf_frame_id: String,
     ros_channels: bool,
-    wall_offset_ns: i128,
     buf: Vec<u8>,
     served: [u64; CHANNELS],
     capped: [u64; CHANNELS],
@@ -204,9 +205,8 @@ impl Outlet {
             return;
         }
         let stamp = sample_stamp_ns(sample);
-        let log_time = (i128::from(stamp) + self.wall_offset_ns).clamp(0, i128::from(u64::MAX));
         let meta = PartialMetadata {
-            log_time: Some(log_time as u64),
+            log_time: Some(stamp),
         };
         let (channels, caps) = (&self.channels, &mut self.caps);
         let (served, capped) = (&mut self.served, &mut self.capped);
@@ -273,15 +273,6 @@ impl Subscribers {
     }
 }
 
-/// CLOCK_MONOTONIC to wall clock, ns, measured once.
-fn wall_offset_ns() -> i128 {
-    let unix = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i128)
-        .unwrap_or(0);
-    unix - i128::from(onav_bus::monotonic_ns())
-}
-
 /// Runs the viewer until `stop` is true: opens the bus, starts the SDK's server and the relay,
 /// reports [`ViewEvent::Ready`], serves, and returns the totals.
 pub fn run<F>(config: &ViewConfig, stop: &AtomicBool, on_event: F) -> Result<ViewReport, ViewError>
@@ -346,7 +337,6 @@ where
         caps: table.caps().map(RateCap::new),
         tf_frame_id: table.tf_frame_id.clone(),
         ros_channels: table.ros_channels,
-        wall_offset_ns: wall_offset_ns(),
         buf: Vec::with_capacity(4096),
         served: [0; CHANNELS],
         capped: [0; CHANNELS],
