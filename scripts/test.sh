@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The README's test command: makes the Python venv with the independent MCAP readers
-# (and the DDS peer), installs Foxglove's own MCAP reader (Node 20 and npm: tests/node, pinned
-# by its package-lock.json), runs every test of the workspace, and fails if the run left
-# iceoryx2 files behind (in /dev/shm or /tmp/iceoryx2: counted before and after).
+# (and the DDS peer), installs Foxglove's own JavaScript libraries (Node 20 and npm: the MCAP
+# reader @mcap/core and the WebSocket client @foxglove/ws-protocol in tests/node, pinned by its
+# package-lock.json), runs every test of the workspace, and fails if the run left iceoryx2 files
+# behind (in /dev/shm or /tmp/iceoryx2: counted before and after).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv="${ONAV_VENV:-$PWD/.venv}"

@@ -12,6 +12,7 @@
 //! scenario = "scenarios/head-on.toml"
 //! [replay]                    # onav-replay play: present = a logged trial is the source,
 //! file = "trials/t.mcap"      #   started in place of ingest and the sim (keys: onav_replay::play)
+//! [view]                      # onav-view: present = started (Foxglove live, ws://127.0.0.1:8765)
 //! ```
 //!
 //! With a `[replay]` table the stack replays: `onav-replay play` is started as the mocap source
@@ -80,9 +81,11 @@ pub struct StackConfig {
     /// The `[replay]` table, if a logged trial is the mocap source (then ingest and the sim
     /// are not started).
     pub replay: Option<toml::Table>,
+    /// The `[view]` table, if the live viewer is to run.
+    pub view: Option<toml::Table>,
 }
 
-const KNOWN: [&str; 8] = [
+const KNOWN: [&str; 9] = [
     "name",
     "logger",
     "loop",
@@ -90,6 +93,7 @@ const KNOWN: [&str; 8] = [
     "sim",
     "drive",
     "replay",
+    "view",
     "description",
 ];
 
@@ -127,7 +131,7 @@ impl StackConfig {
             if !KNOWN.contains(&key.as_str()) {
                 return Err(field(
                     key,
-                    "unknown key (known: name, logger, loop, ingest, sim, drive, replay)",
+                    "unknown key (known: name, logger, loop, ingest, sim, drive, replay, view)",
                 ));
             }
         }
@@ -189,6 +193,7 @@ impl StackConfig {
             sim,
             drive,
             replay,
+            view: take("view")?,
         })
     }
 

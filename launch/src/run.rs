@@ -27,8 +27,10 @@ use std::time::{Duration, Instant};
 use onav_proc::WaitError;
 
 use crate::config::{ConfigError, StackConfig};
+use crate::health::HealthBoard;
 use crate::plan::{ends_trial, plan, PlanError, PlanOptions, STOP_ORDER};
 use crate::supervise::{bin_dir, check, spawn, start, wait_ready, CheckError, Running};
+use onav_bus::ProcessState;
 
 /// How often the supervisor looks whether a process exited.
 const SUPERVISE_POLL: Duration = Duration::from_millis(20);
@@ -194,6 +196,12 @@ pub enum Event<'a> {
         /// Its exit code (`None`: killed by a signal).
         code: Option<i32>,
     },
+    /// The processes' health cannot be published (`onav top` will not see them); the run
+    /// goes on.
+    NoHealth {
+        /// Why.
+        reason: &'a str,
+    },
     /// The run ended well.
     Done {
         /// The trial name.
@@ -212,6 +220,7 @@ impl Event<'_> {
                 | Event::Killed { .. }
                 | Event::Escalated { .. }
                 | Event::Exited { .. }
+                | Event::NoHealth { .. }
         )
     }
 }
@@ -261,6 +270,12 @@ impl fmt::Display for Event<'_> {
                 }
             ),
             Event::Exited { name, code } => write!(f, "{name} exited with {code:?}"),
+            Event::NoHealth { reason } => {
+                write!(
+                    f,
+                    "process health not published (onav top cannot see it): {reason}"
+                )
+            }
             Event::Done { name, out } => {
                 write!(f, "trial {name:?} done; logs in {}", out.display())
             }
@@ -413,15 +428,24 @@ pub fn run(
     })?;
 
     let asked = || requests.count() > 0;
+    let names: Vec<&str> = specs.iter().map(|s| s.name).collect();
+    let (mut health, problem) = HealthBoard::open(&names);
+    if let Some(reason) = &problem {
+        report(Event::NoHealth { reason });
+    }
     let mut running: Vec<Running> = Vec::new();
     let mut failure: Option<String> = None;
     for spec in &specs {
         if asked() {
             break;
         }
+        health.set(spec.name, ProcessState::Starting, 0, None);
+        health.publish_due();
         let mut r = match spawn(spec, &env) {
             Ok(r) => r,
             Err(e) => {
+                health.set(spec.name, ProcessState::Failed, 0, None);
+                health.publish_due();
                 failure = Some(e.to_string());
                 break;
             }
@@ -431,12 +455,18 @@ pub fn run(
         // Started, ready or not: from now on it is stopped in order like the others.
         running.push(r);
         match ready {
-            Ok(true) => report(Event::Ready {
-                name: spec.name,
-                pid,
-            }),
+            Ok(true) => {
+                report(Event::Ready {
+                    name: spec.name,
+                    pid,
+                });
+                health.set(spec.name, ProcessState::Running, pid, None);
+                health.publish_due();
+            }
             Ok(false) => break,
             Err(e) => {
+                health.set(spec.name, ProcessState::Failed, 0, None);
+                health.publish_due();
                 failure = Some(e.to_string());
                 break;
             }
@@ -450,9 +480,16 @@ pub fn run(
             options,
             requests,
             &mut report,
+            &mut health,
         );
     }
-    let escalated = stop_in_order(&mut running, requests, STOP_BOUND, &mut report);
+    let escalated = stop_in_order(
+        &mut running,
+        requests,
+        STOP_BOUND,
+        &mut report,
+        Some(&mut health),
+    );
     drop(run_dir);
     if let Some(f) = failure {
         return Err(LaunchError::Failed(f));
@@ -476,6 +513,7 @@ fn supervise(
     options: &RunOptions,
     requests: &StopRequests,
     report: &mut impl FnMut(Event<'_>),
+    health: &mut HealthBoard,
 ) -> Option<String> {
     let started = Instant::now();
     let overall = overall_bound(options.duration);
@@ -487,12 +525,16 @@ fn supervise(
             };
             if r.spec.name == "loop" {
                 if status.success() {
+                    health.set("loop", ProcessState::Stopped, 0, status.code());
                     report(Event::TrialOver);
                     trial_over = true;
                 } else {
+                    health.set("loop", ProcessState::Failed, 0, status.code());
+                    health.publish_due();
                     return Some(format!("the loop died: {status}"));
                 }
             } else if status.success() && ends_trial(r.spec.name) {
+                health.set(r.spec.name, ProcessState::Stopped, 0, status.code());
                 report(Event::SourceEnded { name: r.spec.name });
                 trial_over = true;
             } else if r.spec.restartable {
@@ -500,6 +542,14 @@ fn supervise(
                     name: r.spec.name,
                     status,
                 });
+                health.set(
+                    r.spec.name,
+                    ProcessState::Restarting,
+                    0,
+                    Some(exit_code(status)),
+                );
+                health.restarted(r.spec.name);
+                health.publish_due();
                 let mut spec = r.spec.clone();
                 if spec.name == "logger" {
                     // A new file for the rest of the trial, never the crashed one.
@@ -511,14 +561,27 @@ fn supervise(
                     Ok(mut fresh) => {
                         fresh.restarts = r.restarts + 1;
                         fresh.spec = r.spec.clone();
+                        health.set(r.spec.name, ProcessState::Running, fresh.process.id(), None);
                         *r = fresh;
                     }
-                    Err(e) => return Some(e.to_string()),
+                    Err(e) => {
+                        health.set(r.spec.name, ProcessState::Failed, 0, None);
+                        health.publish_due();
+                        return Some(e.to_string());
+                    }
                 }
             } else {
+                health.set(
+                    r.spec.name,
+                    ProcessState::Failed,
+                    0,
+                    Some(exit_code(status)),
+                );
+                health.publish_due();
                 return Some(format!("{} died: {status}", r.spec.name));
             }
         }
+        health.publish_due();
         if trial_over {
             return None;
         }
@@ -528,6 +591,11 @@ fn supervise(
         std::thread::sleep(SUPERVISE_POLL);
     }
     None
+}
+
+/// An exit status as the health board's code (-1: ended by a signal).
+fn exit_code(status: ExitStatus) -> i32 {
+    status.code().unwrap_or(-1)
 }
 
 /// How one process's stop ended.
@@ -542,12 +610,14 @@ enum StopOutcome {
 
 /// The ordered stop ([`STOP_ORDER`], see the module docs); `bound` is the longest it may take
 /// ([`STOP_BOUND`]). Reports each stop, a kill, an exit other than 0 of a process that is not
-/// a mocap source, and an escalation, whose cause it returns.
+/// a mocap source, and an escalation, whose cause it returns; `health`, when given, follows each
+/// process's stop.
 pub fn stop_in_order(
     running: &mut [Running],
     requests: &StopRequests,
     bound: Duration,
     report: &mut impl FnMut(Event<'_>),
+    mut health: Option<&mut HealthBoard>,
 ) -> Option<&'static str> {
     let end = Instant::now() + bound;
     let mut order: Vec<usize> = Vec::new();
@@ -578,7 +648,18 @@ pub fn stop_in_order(
     for (at, &i) in order.iter().enumerate() {
         let r = &mut running[i];
         let name = r.spec.name;
-        match stop_one(r, requests, &mut seen, end, report) {
+        if let Some(h) = health.as_deref_mut() {
+            h.set(name, ProcessState::Stopping, r.process.id(), None);
+            h.publish_due();
+        }
+        let outcome = stop_one(r, requests, &mut seen, end, report);
+        if let (Some(h), StopOutcome::Exited(status, _) | StopOutcome::Killed(status)) =
+            (health.as_deref_mut(), &outcome)
+        {
+            h.set(name, ProcessState::Stopped, 0, Some(exit_code(*status)));
+            h.publish_due();
+        }
+        match outcome {
             StopOutcome::Exited(status, before_its_turn) => {
                 report(Event::Stopped {
                     name,
@@ -705,7 +786,7 @@ mod tests {
         bound: Duration,
     ) -> (Option<&'static str>, Vec<String>) {
         let mut said = Vec::new();
-        let escalated = stop_in_order(running, requests, bound, &mut |e| said.push(e.to_string()));
+        let escalated = stop_in_order(running, requests, bound, &mut |e| said.push(e.to_string()), None);
         (escalated, said)
     }
 
@@ -745,7 +826,11 @@ mod tests {
         requests.request();
         let mut said = Vec::new();
         let started = Instant::now();
-        let escalated = stop_in_order(&mut running, &requests, STOP_BOUND, &mut |e| {
+        let escalated = stop_in_order(
+            &mut running,
+            &requests,
+            STOP_BOUND,
+            &mut |e| {
             match &e {
                 // The second request once the stop began, the third once the second was noted.
                 Event::Stopping { .. } | Event::StillStopping { .. } => {
@@ -754,7 +839,9 @@ mod tests {
                 _ => {}
             }
             said.push(e.to_string());
-        });
+            },
+            None,
+        );
         assert_eq!(escalated, Some("a third stop request"), "{said:?}");
         assert_eq!(
             said[1],

@@ -33,7 +33,9 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOp
 use onav_bus::{DriveCommand, MocapFrame, NavState, SentCommand, TickTiming, TrialEvent};
 
 use crate::meta::{AttachedFile, TrialMeta, TrialStart};
-use crate::schema::{Channel, DecodeError, Logged, LoggedMessage, Sample, Transform, Twist};
+use crate::schema::{
+    Channel, DecodeError, GoalPose, Logged, LoggedMessage, Sample, Transform, Twist,
+};
 
 /// The longest record a reader takes in, bytes: far above the largest chunk the writer makes
 /// (16 MiB), and what bounds the memory a damaged length field can ask for.
@@ -379,7 +381,9 @@ impl Seen {
             }
             Channel::TrialEvents => self.put(m, TrialEvent::decode_cdr(m.data), Sample::Event, out),
             Channel::RobotSent => self.put(m, SentCommand::decode_cdr(m.data), Sample::Sent, out),
-            Channel::CmdVel | Channel::Tf => self.recovery.counts[m.channel.index()] += 1,
+            Channel::CmdVel | Channel::Tf | Channel::Goal => {
+                self.recovery.counts[m.channel.index()] += 1
+            }
         }
     }
 
@@ -1059,6 +1063,8 @@ pub struct Trial {
     pub cmd_vel: Vec<Twist>,
     /// `/tf`, one list of transforms per message.
     pub tf: Vec<Vec<Transform>>,
+    /// `/onav/control/goal`.
+    pub goals: Vec<GoalPose>,
     /// Messages per channel ([`Channel::index`]).
     pub counts: [u64; Channel::COUNT],
     /// Metadata records by name (`onav`, `parameters`, `onav_counts`).
@@ -1100,6 +1106,7 @@ pub fn read_trial(path: &Path) -> Result<Trial, ReadError> {
             Ok(LoggedMessage::Sent(m)) => trial.sent.push(m),
             Ok(LoggedMessage::CmdVel(m)) => trial.cmd_vel.push(m),
             Ok(LoggedMessage::Tf(m)) => trial.tf.push(m),
+            Ok(LoggedMessage::Goal(m)) => trial.goals.push(m),
             Err(e) => tracing::warn!("{}: {e}", path.display()),
         }
     }

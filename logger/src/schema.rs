@@ -11,6 +11,7 @@
 //! | `/onav/robot/sent` | `onav_msgs/msg/SentCommand` | [`SentCommand`] |
 //! | `/cmd_vel` | `geometry_msgs/msg/Twist` | [`SentCommand`]: linear.x = v, angular.z = omega |
 //! | `/tf` | `tf2_msgs/msg/TFMessage` | [`MocapFrame`]: one transform per tracked body |
+//! | `/onav/control/goal` | `geometry_msgs/msg/PoseStamped` | [`NavState`]: the goal the law steered to (the Foxglove 3D panel) |
 //!
 //! [`CHANNELS`] is that table in code, the one place that says which topics exist, with which
 //! schema, from which payload, stamped with which of its fields, in which chunks
@@ -116,6 +117,36 @@ pub const TF_MESSAGE_SCHEMA: &str = concat!(
     "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
 );
 
+/// `geometry_msgs/msg/PoseStamped` with its dependencies (ROS's own text).
+pub const POSE_STAMPED_SCHEMA: &str = concat!(
+    "# A Pose with reference coordinate frame and timestamp\n\n",
+    "std_msgs/Header header\n",
+    "Pose pose\n",
+    sep!(),
+    "MSG: std_msgs/Header\n",
+    "# Standard metadata for higher-level stamped data types.\n\n",
+    "builtin_interfaces/Time stamp\n",
+    "string frame_id\n",
+    sep!(),
+    "MSG: builtin_interfaces/Time\n",
+    "# Time indicates a specific point in time, relative to a clock's 0 point.\n\n",
+    "int32 sec\n",
+    "uint32 nanosec\n",
+    sep!(),
+    "MSG: geometry_msgs/Pose\n",
+    "# A representation of pose in free space, composed of position and orientation.\n\n",
+    "Point position\n",
+    "Quaternion orientation\n",
+    sep!(),
+    "MSG: geometry_msgs/Point\n",
+    "# This contains the position of a point in free space\n",
+    "float64 x\nfloat64 y\nfloat64 z\n",
+    sep!(),
+    "MSG: geometry_msgs/Quaternion\n",
+    "# This represents an orientation in free space in quaternion form.\n\n",
+    "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+);
+
 /// One logged channel of an onav MCAP file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Channel {
@@ -135,10 +166,12 @@ pub enum Channel {
     CmdVel,
     /// `/tf`: `tf2_msgs/msg/TFMessage` from each [`MocapFrame`].
     Tf,
+    /// `/onav/control/goal`: `geometry_msgs/msg/PoseStamped` from each [`NavState`] (its goal).
+    Goal,
 }
 
 /// Which chunks a channel's messages go in: the bus payloads together, the channels derived
-/// for ROS tools (`/tf`, `/cmd_vel`) in chunks of their own, so a reader that needs only
+/// for ROS tools (`/tf`, `/cmd_vel`, `/onav/control/goal`) in chunks of their own, so a reader that needs only
 /// payloads (resim, play, recover) never decompresses them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ChunkGroup {
@@ -243,11 +276,20 @@ pub const CHANNELS: [ChannelSpec; Channel::COUNT] = [
         stamp: "publish_time_ns",
         group: ChunkGroup::Derived,
     },
+    ChannelSpec {
+        channel: Channel::Goal,
+        topic: "/onav/control/goal",
+        schema_name: "geometry_msgs/msg/PoseStamped",
+        schema_text: POSE_STAMPED_SCHEMA,
+        from: Channel::ControlState,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Derived,
+    },
 ];
 
 impl Channel {
     /// How many channels there are.
-    pub const COUNT: usize = 8;
+    pub const COUNT: usize = 9;
 
     /// Every channel, in the order of [`Channel::index`].
     pub const ALL: [Channel; Channel::COUNT] = [
@@ -259,6 +301,7 @@ impl Channel {
         Channel::RobotSent,
         Channel::CmdVel,
         Channel::Tf,
+        Channel::Goal,
     ];
 
     /// The bus payload channels (what a copy of a trial needs: the others derive from them).
@@ -526,6 +569,46 @@ pub fn decode_tf(data: &[u8]) -> Result<Vec<Transform>, DecodeError> {
     Ok(out)
 }
 
+/// Writes the `geometry_msgs/msg/PoseStamped` of a state's goal into `buf` (cleared first):
+/// stamped `stamp_ns` (the state's stamp in Unix time, as its log time), in `frame_id`, at (goal_x, goal_y, 0), identity
+/// orientation (a goal has no heading).
+pub fn encode_goal(state: &NavState, stamp_ns: u64, frame_id: &str, buf: &mut Vec<u8>) {
+    let mut w = CdrWriter::new(buf);
+    let (sec, nanosec) = ros_time(stamp_ns);
+    w.i32(sec);
+    w.u32(nanosec);
+    w.string(frame_id);
+    w.f64_array(&[state.goal_x, state.goal_y, 0.0, 0.0, 0.0, 0.0, 1.0]);
+}
+
+/// One `geometry_msgs/msg/PoseStamped` read back from `/onav/control/goal`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GoalPose {
+    /// header.stamp.sec.
+    pub sec: i32,
+    /// header.stamp.nanosec.
+    pub nanosec: u32,
+    /// header.frame_id.
+    pub frame_id: String,
+    /// pose.position x, y, z, m.
+    pub position: [f64; 3],
+    /// pose.orientation x, y, z, w.
+    pub orientation_xyzw: [f64; 4],
+}
+
+/// Reads a CDR `geometry_msgs/msg/PoseStamped`.
+pub fn decode_goal(data: &[u8]) -> Result<GoalPose, DecodeError> {
+    let e = DecodeError::cdr(Channel::Goal.schema_name());
+    let mut r = CdrReader::new(data).map_err(&e)?;
+    Ok(GoalPose {
+        sec: r.i32().map_err(&e)?,
+        nanosec: r.u32().map_err(&e)?,
+        frame_id: r.string().map_err(&e)?.to_owned(),
+        position: r.f64_array().map_err(&e)?,
+        orientation_xyzw: r.f64_array().map_err(&e)?,
+    })
+}
+
 /// Any bus payload the logger records (what its drain thread hands to its write thread).
 ///
 /// Not boxed: the queue between the threads holds the samples by value, so no sample
@@ -581,6 +664,8 @@ pub enum LoggedMessage {
     CmdVel(Twist),
     /// From `/tf`.
     Tf(Vec<Transform>),
+    /// From `/onav/control/goal`.
+    Goal(GoalPose),
 }
 
 impl LoggedMessage {
@@ -595,10 +680,12 @@ impl LoggedMessage {
             Channel::RobotSent => LoggedMessage::Sent(SentCommand::decode_cdr(data)?),
             Channel::CmdVel => LoggedMessage::CmdVel(Twist::decode_cdr(data)?),
             Channel::Tf => LoggedMessage::Tf(decode_tf(data)?),
+            Channel::Goal => LoggedMessage::Goal(decode_goal(data)?),
         })
     }
 
-    /// The bus payload, for the payload channels (None for `/cmd_vel` and `/tf`).
+    /// The bus payload, for the payload channels (None for the derived `/cmd_vel`, `/tf` and
+    /// `/onav/control/goal`).
     pub fn sample(&self) -> Option<Sample> {
         Some(match self {
             LoggedMessage::Mocap(m) => Sample::Mocap(*m),
@@ -607,8 +694,78 @@ impl LoggedMessage {
             LoggedMessage::Timing(m) => Sample::Timing(*m),
             LoggedMessage::Event(m) => Sample::Event(*m),
             LoggedMessage::Sent(m) => Sample::Sent(*m),
-            LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) => return None,
+            LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) | LoggedMessage::Goal(_) => {
+                return None
+            }
         })
+    }
+}
+
+/// Encodes a bus sample into every channel it is recorded on, as the trial file holds it: its
+/// own channel, and, when `ros_channels` is on, `/tf` from a frame, `/cmd_vel` from a sent
+/// command and `/onav/control/goal` from a state, their header stamps `time_ns` (the sample's
+/// stamp in Unix time, [`ChannelSpec::stamp`] moved by the trial's offset). `put` is called
+/// once per channel with the CDR bytes (in `buf`, reused). The live viewer (`onav-view`)
+/// serves what this gives, so Foxglove sees the same topics, schemas and bytes live as in a
+/// recorded trial; the trial writer makes the same bytes in the same order.
+pub fn encode_channels(
+    sample: &Sample,
+    time_ns: u64,
+    tf_frame_id: &str,
+    ros_channels: bool,
+    buf: &mut Vec<u8>,
+    mut put: impl FnMut(Channel, &[u8]),
+) {
+    match sample {
+        Sample::Mocap(frame) => {
+            frame.encode_cdr(buf);
+            put(Channel::MocapFrames, buf);
+            if ros_channels {
+                encode_tf(frame, time_ns, tf_frame_id, buf);
+                put(Channel::Tf, buf);
+            }
+        }
+        Sample::Cmd(cmd) => {
+            cmd.encode_cdr(buf);
+            put(Channel::RobotCmd, buf);
+        }
+        Sample::Sent(sent) => {
+            sent.encode_cdr(buf);
+            put(Channel::RobotSent, buf);
+            if ros_channels {
+                Twist::from_sent(sent).encode_cdr(buf);
+                put(Channel::CmdVel, buf);
+            }
+        }
+        Sample::State(state) => {
+            state.encode_cdr(buf);
+            put(Channel::ControlState, buf);
+            if ros_channels {
+                encode_goal(state, time_ns, tf_frame_id, buf);
+                put(Channel::Goal, buf);
+            }
+        }
+        Sample::Timing(timing) => {
+            timing.encode_cdr(buf);
+            put(Channel::ControlTiming, buf);
+        }
+        Sample::Event(event) => {
+            event.encode_cdr(buf);
+            put(Channel::TrialEvents, buf);
+        }
+    }
+}
+
+/// The stamp of a bus sample that is the log time of all its channels, CLOCK_MONOTONIC ns
+/// ([`ChannelSpec::stamp`]).
+pub fn sample_stamp_ns(sample: &Sample) -> u64 {
+    match sample {
+        Sample::Mocap(m) => m.log_time_ns(),
+        Sample::Cmd(m) => m.log_time_ns(),
+        Sample::Sent(m) => m.log_time_ns(),
+        Sample::State(m) => m.log_time_ns(),
+        Sample::Timing(m) => m.log_time_ns(),
+        Sample::Event(m) => m.log_time_ns(),
     }
 }
 
@@ -662,6 +819,10 @@ pub(crate) mod tests {
             robot_theta: 2.0f64.sqrt(),
             mode: DriveMode::Run as u32,
             candidates: 2,
+            tanh_z: (0.1f64 + 0.2).tanh(),
+            u_star: 5.0,
+            goal_x: -0.0,
+            goal_y: 6.1,
         }
     }
 
@@ -692,6 +853,7 @@ pub(crate) mod tests {
             publish_ns: base + 80_000,
             overruns: 3,
             input_gaps: u64::MAX,
+            lateness_ns: 50_000,
         }
     }
 
@@ -992,6 +1154,10 @@ pub(crate) mod tests {
             w.f64(p.robot_theta);
             w.u32(p.mode);
             w.u32(p.candidates);
+            w.f64(p.tanh_z);
+            w.f64(p.u_star);
+            w.f64(p.goal_x);
+            w.f64(p.goal_y);
         }
 
         /// The old hand-written encoder of TickTiming.
@@ -1007,6 +1173,7 @@ pub(crate) mod tests {
             w.u64(p.publish_ns);
             w.u64(p.overruns);
             w.u64(p.input_gaps);
+            w.u64(p.lateness_ns);
         }
 
         /// The old hand-written decoder of MocapFrame.
@@ -1070,6 +1237,10 @@ pub(crate) mod tests {
                 robot_theta: r.f64().ok()?,
                 mode: r.u32().ok()?,
                 candidates: r.u32().ok()?,
+                tanh_z: r.f64().ok()?,
+                u_star: r.f64().ok()?,
+                goal_x: r.f64().ok()?,
+                goal_y: r.f64().ok()?,
             })
         }
 
@@ -1087,6 +1258,7 @@ pub(crate) mod tests {
                 publish_ns: r.u64().ok()?,
                 overruns: r.u64().ok()?,
                 input_gaps: r.u64().ok()?,
+                lateness_ns: r.u64().ok()?,
             })
         }
 
@@ -1216,6 +1388,10 @@ pub(crate) mod tests {
             "uint32 mode\n",
             "# How many humans were candidates (in range, in view, approaching).\n",
             "uint32 candidates\n",
+            "float64 tanh_z\n",
+            "float64 u_star\n",
+            "float64 goal_x\n",
+            "float64 goal_y\n",
         );
 
         /// `onav_msgs/msg/TickTiming`.
@@ -1241,6 +1417,7 @@ pub(crate) mod tests {
             "uint64 overruns\n",
             "# Mocap frames lost by the loop's subscriber (seq gaps) since start.\n",
             "uint64 input_gaps\n",
+            "uint64 lateness_ns\n",
         );
 
         /// `onav_msgs/msg/TrialEvent`.
@@ -1418,6 +1595,10 @@ pub(crate) mod tests {
             robot_theta: noise.float(),
             mode: noise.below(6) as u32,
             candidates: noise.next() as u32,
+            tanh_z: noise.float(),
+            u_star: noise.float(),
+            goal_x: noise.float(),
+            goal_y: noise.float(),
         }
     }
 
@@ -1433,6 +1614,7 @@ pub(crate) mod tests {
             publish_ns: noise.next(),
             overruns: noise.next(),
             input_gaps: noise.next(),
+            lateness_ns: noise.next(),
         }
     }
 

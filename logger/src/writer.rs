@@ -41,10 +41,10 @@
 
 use crate::meta::{trial_file_name, utc_text, TrialMeta, TrialStart};
 use crate::options::{OptionsError, WriterOptions};
-use crate::schema::{encode_tf, Channel, ChunkGroup, Logged, Sample, Twist};
+use crate::schema::{encode_goal, encode_tf, Channel, ChunkGroup, Logged, Sample, Twist};
 use crate::schema::{MESSAGE_ENCODING, SCHEMA_ENCODING};
 use onav_bus::clock::{ClockSync, WallClock};
-use onav_bus::{MocapFrame, SentCommand};
+use onav_bus::{MocapFrame, NavState, SentCommand};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -468,7 +468,7 @@ impl<W: Sink> TrialWriter<W> {
         msg.encode_cdr(&mut self.buf);
         self.put(M::CHANNEL, msg.publisher_key(), seq, time)?;
         if self.options.ros_channels {
-            // Downcast by channel: the derived ROS messages of frames and sent commands.
+            // Downcast by channel: the derived ROS messages of frames, sent commands and states.
             match M::CHANNEL {
                 Channel::MocapFrames => {
                     if let Some(frame) = as_frame(msg) {
@@ -480,6 +480,12 @@ impl<W: Sink> TrialWriter<W> {
                     if let Some(sent) = as_sent(msg) {
                         Twist::from_sent(sent).encode_cdr(&mut self.buf);
                         self.put(Channel::CmdVel, 0, seq, time)?;
+                    }
+                }
+                Channel::ControlState => {
+                    if let Some(state) = as_state(msg) {
+                        encode_goal(state, time, &self.options.tf_frame_id, &mut self.buf);
+                        self.put(Channel::Goal, 0, seq, time)?;
                     }
                 }
                 _ => {}
@@ -663,6 +669,11 @@ fn as_frame<M: Logged>(msg: &M) -> Option<&MocapFrame> {
 /// The sent command, when `M` is [`SentCommand`].
 fn as_sent<M: Logged>(msg: &M) -> Option<&SentCommand> {
     (msg as &dyn std::any::Any).downcast_ref::<SentCommand>()
+}
+
+/// The state, when `M` is [`NavState`].
+fn as_state<M: Logged>(msg: &M) -> Option<&NavState> {
+    (msg as &dyn std::any::Any).downcast_ref::<NavState>()
 }
 
 /// A second [`WriteError`] with the same meaning (io::Error is not Clone).

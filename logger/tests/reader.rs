@@ -186,7 +186,8 @@ fn a_file_cut_by_sigkill_mid_chunk_streams_to_its_last_closed_chunk_and_recovers
         onav["start_time_utc"],
         head.onav().unwrap()["start_time_utc"]
     );
-    assert_eq!(onav["recovered_messages"], TICKS.to_string());
+    // Each state and its goal.
+    assert_eq!(onav["recovered_messages"], (2 * TICKS).to_string());
     assert_eq!(onav["recovery_error"], *recovery.error.as_ref().unwrap());
     assert_eq!(trial.attachments, head.attachments);
 }
