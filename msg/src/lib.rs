@@ -25,6 +25,7 @@
 //! | `constant = PATH` | struct | one integer constant (`int64 NO_FOCAL=-1`), named as the path's last segment |
 //! | `string` | `[u8; N]` field | a CDR `string` of the NUL-padded text ([`field::Text`]) |
 //! | `sequence(len = field)` | `[T; N]` field | a CDR sequence of the first `field` elements ([`field::Sequence`]) |
+//! | `default_if_absent` | a last field | added after data was written: data that ends before the field (an older file) reads as the struct's `Default` value of it; the fields after it must be `default_if_absent` too; data cut inside it is still an error |
 //! | `prefix = "MODE_"` | enum | the prefix of its constants' names |
 //!
 //! ```

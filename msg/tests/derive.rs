@@ -347,3 +347,81 @@ mod one_edit {
         assert_eq!(buf.len(), 4 + 8 + 4 + 4 + 8);
     }
 }
+
+/// A message that gained two fields at its end: data written before they existed still decodes.
+mod added_at_the_end {
+    use onav_msg::Message;
+
+    /// A reading, as first written.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
+    #[msg(name = "lab_msgs/msg/Reading")]
+    pub struct Reading {
+        /// Seq.
+        pub seq: u64,
+        /// Value.
+        pub value: f64,
+        /// A code.
+        pub code: u32,
+    }
+
+    /// The same reading with a gain and a flag added later.
+    #[derive(Clone, Copy, Debug, PartialEq, Message)]
+    #[msg(name = "lab_msgs/msg/Reading")]
+    pub struct ReadingWithGain {
+        /// Seq.
+        pub seq: u64,
+        /// Value.
+        pub value: f64,
+        /// A code.
+        pub code: u32,
+        /// Gain (1 in data written before it existed).
+        #[msg(default_if_absent)]
+        pub gain: f64,
+        /// A flag.
+        #[msg(default_if_absent)]
+        pub flag: u8,
+    }
+
+    impl Default for ReadingWithGain {
+        fn default() -> Self {
+            ReadingWithGain {
+                seq: 0,
+                value: 0.0,
+                code: 0,
+                gain: 1.0,
+                flag: 7,
+            }
+        }
+    }
+
+    #[test]
+    fn old_data_reads_the_added_fields_as_their_defaults_and_cut_data_is_still_refused() {
+        let old = Reading {
+            seq: 3,
+            value: 0.5,
+            code: 9,
+        };
+        let mut buf = Vec::new();
+        old.encode(&mut buf);
+        let read = ReadingWithGain::decode(&buf).expect("old data decodes");
+        assert_eq!(
+            (read.seq, read.value, read.code, read.gain, read.flag),
+            (3, 0.5, 9, 1.0, 7)
+        );
+        // Cut inside the old fields: an error as before.
+        assert!(ReadingWithGain::decode(&buf[..buf.len() - 1]).is_err());
+
+        let new = ReadingWithGain {
+            gain: 0.25,
+            flag: 1,
+            ..read
+        };
+        new.encode(&mut buf);
+        assert_eq!(ReadingWithGain::decode(&buf), Ok(new));
+        // Only the gain written (a version between the two): the flag is its default.
+        let gain_only = ReadingWithGain::decode(&buf[..buf.len() - 1]).expect("decodes");
+        assert_eq!((gain_only.gain, gain_only.flag), (0.25, 7));
+        // Cut inside an added field: an error, not a default.
+        assert!(ReadingWithGain::decode(&buf[..buf.len() - 1 - 4]).is_err());
+    }
+}

@@ -56,6 +56,9 @@ struct FieldSpec {
     ty: Type,
     docs: Vec<String>,
     kind: Kind,
+    /// `#[msg(default_if_absent)]`: data that ends before the field reads as the struct's
+    /// `Default` value of it.
+    default_if_absent: bool,
 }
 
 fn message(input: &DeriveInput) -> syn::Result<TokenStream2> {
@@ -121,10 +124,13 @@ fn message(input: &DeriveInput) -> syn::Result<TokenStream2> {
             .clone()
             .ok_or_else(|| Error::new(field.span(), "a named field"))?;
         let mut kind = Kind::Plain;
+        let mut default_if_absent = false;
         for attr in msg_attrs(&field.attrs) {
             attr.parse_nested_meta(|meta| {
                 if meta.path.is_ident("string") {
                     kind = Kind::Text;
+                } else if meta.path.is_ident("default_if_absent") {
+                    default_if_absent = true;
                 } else if meta.path.is_ident("sequence") {
                     let mut len = None;
                     meta.parse_nested_meta(|inner| {
@@ -138,7 +144,9 @@ fn message(input: &DeriveInput) -> syn::Result<TokenStream2> {
                     let len = len.ok_or_else(|| meta.error("sequence needs len = count_field"))?;
                     kind = Kind::Sequence(len);
                 } else {
-                    return Err(meta.error("unknown #[msg] key on a field (string, sequence)"));
+                    return Err(meta.error(
+                        "unknown #[msg] key on a field (string, sequence, default_if_absent)",
+                    ));
                 }
                 Ok(())
             })?;
@@ -151,11 +159,24 @@ fn message(input: &DeriveInput) -> syn::Result<TokenStream2> {
                 ));
             }
         }
+        if default_if_absent && matches!(kind, Kind::Sequence(_)) {
+            return Err(Error::new(
+                ident.span(),
+                "default_if_absent is for plain and string fields, not sequences",
+            ));
+        }
+        if !default_if_absent && fields.iter().any(|f| f.default_if_absent) {
+            return Err(Error::new(
+                ident.span(),
+                "the fields after a #[msg(default_if_absent)] field must be default_if_absent too (fields added later go at the end)",
+            ));
+        }
         fields.push(FieldSpec {
             ident,
             ty: field.ty.clone(),
             docs: docs(&field.attrs),
             kind,
+            default_if_absent,
         });
     }
 
@@ -203,6 +224,7 @@ fn message(input: &DeriveInput) -> syn::Result<TokenStream2> {
             ty,
             docs,
             kind,
+            default_if_absent,
         } = f;
         let field_name = ident.to_string();
         let local = format_ident!("field_{}", ident);
@@ -220,14 +242,30 @@ fn message(input: &DeriveInput) -> syn::Result<TokenStream2> {
         lines.push(quote! {
             ::onav_msg::schema::Line::Field { ty: #codec::TYPE, name: #field_name }
         });
-        mins.push(quote! { #codec::MIN_CDR });
+        // A field that may be absent adds nothing to the least size of the message.
+        if *default_if_absent {
+            mins.push(quote! { 0 });
+        } else {
+            mins.push(quote! { #codec::MIN_CDR });
+        }
         maxs.push(quote! { #codec::MAX_CDR });
         match kind {
             Kind::Plain | Kind::Text => {
                 hints.push(quote! { #codec::size_hint(&self.#ident) });
                 writes.push(quote! { #codec::write(&self.#ident, w) });
                 block_writes.push(quote! { #codec::write_block(&self.#ident, b) });
-                reads.push(quote! { let #local = #codec::read(r, schema)?; });
+                if *default_if_absent {
+                    // Data written before the field existed ends here.
+                    reads.push(quote! {
+                        let #local = if r.remaining() == 0 {
+                            <#name as ::core::default::Default>::default().#ident
+                        } else {
+                            #codec::read(r, schema)?
+                        };
+                    });
+                } else {
+                    reads.push(quote! { let #local = #codec::read(r, schema)?; });
+                }
             }
             Kind::Sequence(len) => {
                 let count = quote! { ::onav_msg::field::Count::count(self.#len) };
