@@ -291,6 +291,17 @@ pub struct NavState {
     pub mode: u32,
     /// How many humans were candidates (in range, in view, approaching).
     pub candidates: u32,
+    /// The speed governor's scale of the law's forward speed, in [0, 1] (1 with the governor
+    /// off, and in files written before the governor existed).
+    #[msg(default_if_absent)]
+    pub speed_scale: f64,
+    /// The least time to collision over the humans ahead, s (inf: none on a collision course,
+    /// or the governor off).
+    #[msg(default_if_absent)]
+    pub ttc: f64,
+    /// Body id of the human with the least time to collision, or [`NO_FOCAL`].
+    #[msg(default_if_absent)]
+    pub ttc_id: i64,
 }
 
 impl Default for NavState {
@@ -311,6 +322,9 @@ impl Default for NavState {
             robot_theta: 0.0,
             mode: DriveMode::Hold as u32,
             candidates: 0,
+            speed_scale: 1.0,
+            ttc: f64::INFINITY,
+            ttc_id: NO_FOCAL,
         }
     }
 }

@@ -518,6 +518,9 @@ pub(crate) mod tests {
             robot_theta: 2.0f64.sqrt(),
             mode: DriveMode::Run as u32,
             candidates: 2,
+            speed_scale: 0.5,
+            ttc: f64::INFINITY,
+            ttc_id: -1,
         }
     }
 
@@ -814,9 +817,22 @@ pub(crate) mod tests {
             w.u64(p.input_seq);
         }
 
-        /// The old hand-written encoder of NavState.
+        /// The old hand-written encoder of NavState, with the governor's fields at the end.
         pub(super) fn state(p: &NavState, buf: &mut Vec<u8>) {
             let mut w = CdrWriter::new(buf);
+            state_fields_before_governor(p, &mut w);
+            w.f64(p.speed_scale);
+            w.f64(p.ttc);
+            w.i64(p.ttc_id);
+        }
+
+        /// NavState as written before the speed governor (no `speed_scale`, `ttc`, `ttc_id`).
+        pub(super) fn state_before_governor(p: &NavState, buf: &mut Vec<u8>) {
+            let mut w = CdrWriter::new(buf);
+            state_fields_before_governor(p, &mut w);
+        }
+
+        fn state_fields_before_governor(p: &NavState, w: &mut CdrWriter<'_>) {
             w.u64(p.seq);
             w.u64(p.tick);
             w.u64(p.stamp_ns);
@@ -910,6 +926,22 @@ pub(crate) mod tests {
                 robot_theta: r.f64().ok()?,
                 mode: r.u32().ok()?,
                 candidates: r.u32().ok()?,
+                // Files written before the governor end here.
+                speed_scale: if r.remaining() == 0 {
+                    1.0
+                } else {
+                    r.f64().ok()?
+                },
+                ttc: if r.remaining() == 0 {
+                    f64::INFINITY
+                } else {
+                    r.f64().ok()?
+                },
+                ttc_id: if r.remaining() == 0 {
+                    onav_bus::NO_FOCAL
+                } else {
+                    r.i64().ok()?
+                },
             })
         }
 
@@ -1056,6 +1088,12 @@ pub(crate) mod tests {
             "uint32 mode\n",
             "# How many humans were candidates (in range, in view, approaching).\n",
             "uint32 candidates\n",
+            "# The governor's speed scale.\n",
+            "float64 speed_scale\n",
+            "# The least time to collision, s.\n",
+            "float64 ttc\n",
+            "# Body id of the human with the least time to collision.\n",
+            "int64 ttc_id\n",
         );
 
         /// `onav_msgs/msg/TickTiming`.
@@ -1258,6 +1296,9 @@ pub(crate) mod tests {
             robot_theta: noise.float(),
             mode: noise.below(6) as u32,
             candidates: noise.next() as u32,
+            speed_scale: noise.float(),
+            ttc: noise.float(),
+            ttc_id: noise.next() as i64,
         }
     }
 
@@ -1361,6 +1402,25 @@ pub(crate) mod tests {
             event.encode_cdr(&mut got);
             reference::event(&event, &mut want);
             assert_eq!(got, want, "event of round {round}");
+        }
+    }
+
+    #[test]
+    fn a_state_written_before_the_governor_decodes_with_the_governor_off() {
+        let mut noise = Noise(0x3c6e_f372_fe94_f82b);
+        let mut buf = Vec::new();
+        for _ in 0..100 {
+            let state = noisy_state(&mut noise);
+            reference::state_before_governor(&state, &mut buf);
+            let old = NavState::decode_cdr(&buf).expect("an old state decodes");
+            let want = NavState {
+                speed_scale: 1.0,
+                ttc: f64::INFINITY,
+                ttc_id: onav_bus::NO_FOCAL,
+                ..state
+            };
+            assert!(same(&old, &want), "{old:?}\nwant {want:?}");
+            agree(&buf, reference::decode_state, "old state");
         }
     }
 

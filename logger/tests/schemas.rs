@@ -455,6 +455,9 @@ fn state_value(m: &NavState) -> Value {
         ("robot_theta", f(m.robot_theta)),
         ("mode", u(m.mode)),
         ("candidates", u(m.candidates)),
+        ("speed_scale", f(m.speed_scale)),
+        ("ttc", f(m.ttc)),
+        ("ttc_id", Value::I(m.ttc_id)),
     ])
 }
 
@@ -644,6 +647,9 @@ fn any_state() -> impl Strategy<Value = NavState> {
                 robot_theta: a[8],
                 mode,
                 candidates: candidates ^ b[0].to_bits() as u32,
+                speed_scale: b[1],
+                ttc: b[2],
+                ttc_id: focal_id ^ b[0].to_bits() as i64,
             },
         )
 }

@@ -115,6 +115,9 @@ pub fn state(seq: u64) -> NavState {
         robot_theta: 0.0,
         mode: DriveMode::Run as u32,
         candidates: 1,
+        speed_scale: 0.5,
+        ttc: 2.5 - seq as f64 * 0.01,
+        ttc_id: 1,
     }
 }
 
