@@ -24,8 +24,13 @@
 //! | `goal_line_half_width_m` | half width of the goal line (see [`crate::law`]) | 1.0 | 1.0 |
 //! | `v_max`, `omega_max` | platform speed limits (Jackal: 2.0 m/s, 4.0 rad/s) | | |
 //! | `accel_max`, `angular_accel_max` | platform acceleration limits (Jackal: 20 m/s², 25 rad/s²) | | |
+//!
+//! The speed governor's keys are a table of their own, `[safety]` ([`crate::safety`]); the
+//! presets have it off. [`NavConfig::resolve_with`] resolves both into one [`NavParams`].
 
 use serde::{Deserialize, Serialize};
+
+use crate::safety::{SafetyConfig, SafetyError, SafetyParams};
 
 /// How attention u follows the focal human.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -107,6 +112,8 @@ pub struct NavParams {
     pub goal_line_half_width_m: f64,
     /// Platform limits.
     pub limits: PlatformLimits,
+    /// The speed governor (`[safety]`; off in the presets).
+    pub safety: SafetyParams,
 }
 
 /// The names of the paper's parameter sets.
@@ -175,6 +182,7 @@ impl NavParams {
             goal_radius_m: 0.2,
             goal_line_half_width_m: 1.0,
             limits: PlatformLimits::JACKAL,
+            safety: SafetyParams::OFF,
         }
     }
 
@@ -255,6 +263,7 @@ impl NavParams {
             self.speed <= self.limits.v_max,
             "<= v_max",
         )?;
+        self.safety.validate()?;
         Ok(())
     }
 }
@@ -296,6 +305,9 @@ pub enum ParamError {
         /// The bound it breaks.
         rule: &'static str,
     },
+    /// The `[safety]` table is refused (the message names its key).
+    #[error(transparent)]
+    Safety(#[from] SafetyError),
     /// A key of one attention form was given while the other form is in use.
     #[error("nav.{field}: only applies to {form} attention (set attention = \"{form}\")")]
     WrongAttentionForm {
@@ -348,7 +360,14 @@ pub struct NavConfig {
 }
 
 impl NavConfig {
-    /// The preset with the overrides applied, validated.
+    /// The preset with the overrides applied and the `[safety]` table's governor, validated.
+    pub fn resolve_with(&self, safety: &SafetyConfig) -> Result<NavParams, ParamError> {
+        let mut p = self.resolve()?;
+        p.safety = safety.resolve()?;
+        Ok(p)
+    }
+
+    /// The preset with the overrides applied (the governor off), validated.
     pub fn resolve(&self) -> Result<NavParams, ParamError> {
         let mut p = NavParams::preset(self.preset.as_deref().unwrap_or("deadlock"))?;
         let set = |slot: &mut f64, v: Option<f64>| {

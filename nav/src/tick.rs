@@ -1,6 +1,6 @@
 //! What one loop tick does with the law's state, given the watchdog's verdict and the newest
-//! valid observation ([`LoopLaw::step`]): hold before the first valid frame, step the law, reset
-//! on failsafe, latch arrival. The live loop (`onav-loop`), the lockstep sim and `onav-replay
+//! valid observation ([`LoopLaw::step`]): hold before the first valid frame, step the law (and
+//! the speed governor of `[safety]` when enabled), reset on failsafe, latch arrival. The live loop (`onav-loop`), the lockstep sim and `onav-replay
 //! resim` all call it, so every figure of the sim and every re-simulation is the robot's code.
 
 use nalgebra::Vector2;
@@ -8,6 +8,7 @@ use onav_bus::{DriveCommand, DriveMode, NavState};
 
 use crate::law::{step, Human, LawState, Observation, RobotPose};
 use crate::params::NavParams;
+use crate::safety::{govern, VelocityFilter};
 use crate::watchdog::Health;
 
 /// The newest valid observation as the law sees it: what [`LoopLaw::step`] is fed each tick.
@@ -41,7 +42,10 @@ pub struct LawTick {
 ///
 /// - arrived (latched): mode arrived, command zero, the law is not stepped;
 /// - health ok with an observation: the law steps (its state starts at the first such tick,
-///   from the robot's position then); mode run, or arrived when the goal is reached;
+///   from the robot's position then); mode run, or arrived when the goal is reached; with
+///   `params.safety.enabled`, the governor ([`crate::safety`]) takes the frame's humans into
+///   its velocity filter and scales the forward speed (never the turn rate), and the state
+///   records the scale and the least time to collision (1 and infinity otherwise);
 /// - failsafe: command zero, and the law's `v` and `omega` reset to 0, so it restarts from rest;
 /// - otherwise (no valid frame yet): hold, command zero.
 ///
@@ -53,6 +57,8 @@ pub struct LoopLaw {
     pub law: Option<LawState>,
     /// The goal was reached (latched).
     pub arrived: bool,
+    /// The governor's velocity estimates of the tracked humans (used only when enabled).
+    pub velocities: VelocityFilter,
 }
 
 impl LoopLaw {
@@ -85,7 +91,7 @@ impl LoopLaw {
                     humans: held.humans,
                 };
                 let out = step(&state, &obs, params, dt);
-                self.law = Some(out.state);
+                let mut law = out.state;
                 command.v = out.command.v;
                 command.omega = out.command.omega;
                 command.mode = out.command.mode as u32;
@@ -97,6 +103,26 @@ impl LoopLaw {
                 nav.kappa = out.nav.kappa;
                 nav.phi = out.nav.phi;
                 nav.candidates = out.nav.candidates;
+                if params.safety.enabled && out.command.mode == DriveMode::Run {
+                    let s = &params.safety;
+                    self.velocities
+                        .observe(held.seq, tick, held.humans, dt, s.window_s);
+                    let g = govern(
+                        &held.robot,
+                        held.humans,
+                        &self.velocities,
+                        out.command.v,
+                        state.v,
+                        params,
+                        dt,
+                    );
+                    command.v = g.v;
+                    law.v = g.v;
+                    nav.speed_scale = g.scale;
+                    nav.ttc = g.ttc;
+                    nav.ttc_id = g.ttc_id;
+                }
+                self.law = Some(law);
                 if out.command.mode == DriveMode::Arrived {
                     self.arrived = true;
                     arrived_now = true;
@@ -179,5 +205,54 @@ mod tests {
         assert!(!out.arrived_now);
         assert_eq!(out.command.mode, DriveMode::Arrived as u32);
         assert_eq!(out.nav.mode, DriveMode::Arrived as u32);
+    }
+
+    #[test]
+    fn the_governor_scales_only_the_speed_and_is_recorded_and_off_by_default() {
+        use crate::safety::SafetyParams;
+        let goal = Vector2::new(0.0, 6.0);
+        let robot = RobotPose {
+            position: Vector2::new(0.0, 0.0),
+            theta: core::f64::consts::FRAC_PI_2,
+        };
+        // A human 2 m ahead walking at the robot: the law alone drives on at full speed.
+        let run = |params: &NavParams| {
+            let mut core = LoopLaw::default();
+            let mut out = None;
+            for tick in 0..50u64 {
+                let human = Human {
+                    id: 3,
+                    position: Vector2::new(0.2, 2.0 - 0.012 * tick as f64),
+                    heading: -core::f64::consts::FRAC_PI_2,
+                };
+                let humans = [human];
+                let held = HeldInput {
+                    robot,
+                    humans: &humans,
+                    frame_number: tick,
+                    seq: tick,
+                };
+                out = Some(core.step(tick, Health::Ok, Some(held), goal, params, 0.01));
+            }
+            out.unwrap()
+        };
+        let off = run(&NavParams::deadlock());
+        assert_eq!(off.nav.speed_scale, 1.0);
+        assert_eq!(off.nav.ttc, f64::INFINITY);
+        assert_eq!(off.nav.ttc_id, onav_bus::NO_FOCAL);
+        let mut params = NavParams::deadlock();
+        params.safety = SafetyParams::LAB;
+        let on = run(&params);
+        assert!(on.nav.speed_scale < 1.0, "{:?}", on.nav);
+        assert!(on.nav.ttc.is_finite() && on.nav.ttc_id == 3, "{:?}", on.nav);
+        assert!(
+            on.command.v < off.command.v,
+            "{} vs {}",
+            on.command.v,
+            off.command.v
+        );
+        // The heading law is untouched: same opinion and turn rate.
+        assert_eq!(on.command.omega.to_bits(), off.command.omega.to_bits());
+        assert_eq!(on.nav.z.to_bits(), off.nav.z.to_bits());
     }
 }

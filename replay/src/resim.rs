@@ -5,8 +5,8 @@
 //! loop used is the logged MocapFrame whose `seq` is the command's `input_seq` (the newest valid
 //! frame the loop held). It goes through the loop's own [`Observer`] and the loop's own pure
 //! tick, [`LoopLaw::step`], with the parameters the trial ran with: the stack config attached to
-//! the file, its `[loop]` table as a [`LoopConfig`] (`nav` resolved by
-//! [`onav_nav::params::NavConfig::resolve`], the period from `rate_hz`/`period_s`). The law
+//! the file, its `[loop]` table as a [`LoopConfig`] (`nav` and `safety` resolved by
+//! [`LoopConfig::nav_params`], the period from `rate_hz`/`period_s`). The law
 //! state carries over from tick to tick exactly as in the loop (hold, failsafe reset of v and
 //! omega, the arrival latch).
 //!
@@ -15,7 +15,9 @@
 //! is fed `Health::Failsafe`, one logged in hold before any frame `WaitingForFirstFrame`, every
 //! other `Ok`. Everything the law computes from there is checked: the command's `v`, `omega`,
 //! `mode`, `input_seq`, `input_frame_number`, and the state's `z`, `u`, `focal_id`, `eta_h`,
-//! `chi`, `kappa`, `phi`, `robot_x`, `robot_y`, `robot_theta`, `mode`, `candidates`; floats by
+//! `chi`, `kappa`, `phi`, `robot_x`, `robot_y`, `robot_theta`, `mode`, `candidates`, and the
+//! speed governor's `speed_scale`, `ttc`, `ttc_id` (a file written before the governor existed
+//! decodes them as 1, infinity and none, what a tick with the governor off gives); floats by
 //! `to_bits`. The first difference ends the run: [`Verdict::Diverged`] names the tick, the field
 //! and both values.
 //!
@@ -215,7 +217,7 @@ fn compare(
 ) -> Option<Divergence> {
     let (lc, ls) = logged;
     let (rc, rs) = resim;
-    let fields: [(&'static str, Value, Value); 17] = [
+    let fields: [(&'static str, Value, Value); 20] = [
         ("cmd.v", Value::F64(lc.v), Value::F64(rc.v)),
         ("cmd.omega", Value::F64(lc.omega), Value::F64(rc.omega)),
         (
@@ -269,6 +271,13 @@ fn compare(
             Value::U64(ls.candidates.into()),
             Value::U64(rs.candidates.into()),
         ),
+        (
+            "state.speed_scale",
+            Value::F64(ls.speed_scale),
+            Value::F64(rs.speed_scale),
+        ),
+        ("state.ttc", Value::F64(ls.ttc), Value::F64(rs.ttc)),
+        ("state.ttc_id", Value::I64(ls.ttc_id), Value::I64(rs.ttc_id)),
     ];
     fields
         .into_iter()
@@ -287,8 +296,7 @@ impl Resim {
         Ok(Resim {
             observer: Observer::new(&config.robot, config.humans.clone()),
             params: config
-                .nav
-                .resolve()
+                .nav_params()
                 .map_err(|e| LoopConfigError::LoopConfig {
                     path: path.to_owned(),
                     error: e.into(),

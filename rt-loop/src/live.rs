@@ -13,6 +13,7 @@
 //! | `mode` | `"periodic"` (own timer) or `"frame-triggered"` (tick on each new frame) | periodic |
 //! | `stop_after_arrival_s` | the loop stops (Stop event) this long after the goal is reached | never |
 //! | `[nav]` | the law's parameters ([`NavConfig`]) | preset `deadlock` |
+//! | `[safety]` | the speed governor ([`SafetyConfig`], `onav_nav::safety`) | off |
 //! | `[rt]` | real-time settings ([`RtSettings`]) | none |
 //!
 //! Per tick: the newest frame (non-blocking), the watchdog, the observation, the law's step, then
@@ -41,6 +42,7 @@ use serde::{Deserialize, Serialize};
 use onav_nav::law::{Human, RobotPose};
 use onav_nav::observe::{ObserveError, Observer, NO_HUMANS};
 use onav_nav::params::{NavConfig, NavParams, ParamError};
+use onav_nav::safety::SafetyConfig;
 use onav_nav::tick::{HeldInput, LoopLaw};
 use onav_nav::watchdog::{FrameCheck, Health, Transition, Watchdog, WatchdogConfig};
 use onav_rt::sched::{PeriodicTimer, RtSettings, RtSettingsError, TimerError};
@@ -90,6 +92,9 @@ pub struct LoopConfig {
     /// The law's parameters.
     #[serde(default)]
     pub nav: NavConfig,
+    /// The speed governor.
+    #[serde(default)]
+    pub safety: SafetyConfig,
     /// Real-time settings.
     #[serde(default)]
     pub rt: RtSettings,
@@ -175,9 +180,14 @@ impl LoopConfig {
                 return Err(ConfigError::StopAfterArrival(s));
             }
         }
-        self.nav.resolve()?;
+        self.nav_params()?;
         self.rt.validate()?;
         Ok(())
+    }
+
+    /// The law's parameters with the governor (`[nav]` and `[safety]`), validated.
+    pub fn nav_params(&self) -> Result<NavParams, ParamError> {
+        self.nav.resolve_with(&self.safety)
     }
 
     /// The loop period, ns.
@@ -297,7 +307,7 @@ impl<S: Service> LiveLoop<S> {
     /// Validates `config` and opens the loop's services on `bus`.
     pub fn open(config: &LoopConfig, bus: &Bus<S>) -> Result<LiveLoop<S>, LoopError> {
         config.validate()?;
-        let params = config.nav.resolve().map_err(ConfigError::from)?;
+        let params = config.nav_params().map_err(ConfigError::from)?;
         let period_ns = config.period_ns();
         Ok(LiveLoop {
             params,
@@ -551,6 +561,11 @@ mod tests {
             ),
             (format!("{BASE}[nav]\nd = -1.0\n"), "d"),
             (format!("{BASE}speed = 1.0\n"), "speed"),
+            (
+                format!("{BASE}[safety]\nttc_stop_s = -1.0\n"),
+                "safety.ttc_stop_s",
+            ),
+            (format!("{BASE}[safety]\nenable = true\n"), "enable"),
         ];
         for (text, field) in cases {
             let err = LoopConfig::from_toml_str(&text).unwrap_err().to_string();
@@ -567,11 +582,14 @@ mod tests {
 
     #[test]
     fn the_shipped_stack_configs_loop_tables_are_valid() {
-        for file in ["sim.toml", "lab.toml"] {
+        for file in ["sim.toml", "lab.toml", "lab-vrpn.toml"] {
             let config = LoopConfig::from_toml_str(&shipped_loop_table(file))
                 .unwrap_or_else(|e| panic!("{file}: {e}"));
             assert_eq!(config.period_ns(), 10_000_000, "{file}");
             assert_eq!(config.robot, "jackal");
+            // The governor: on in the lab, off in the paper's head-on trial.
+            let governed = config.nav_params().unwrap().safety.enabled;
+            assert_eq!(governed, file.starts_with("lab"), "{file}");
         }
     }
 }

@@ -108,6 +108,7 @@ pub fn grid_scenario_for(
             beta_deg: Some(beta_deg),
             ..NavConfig::default()
         },
+        safety: Default::default(),
         mocap: MocapConfig {
             seed,
             ..MocapConfig::default()

@@ -12,6 +12,7 @@
 //! | `stop_at_goal` | end the trial at the tick the robot arrives [true] |
 //! | `[robot]` | `start = [x, y]`, `heading_deg`, `goal = [x, y]`, `name` ["jackal"], and the platform's limits `v_max` [2.0], `omega_max` [4.0], `accel_max` [20], `angular_accel_max` [25] |
 //! | `[nav]` | the law's parameters: a preset and overrides ([`onav_nav::params`]) |
+//! | `[safety]` | the speed governor ([`onav_nav::safety`]) [off] |
 //! | `[mocap]` | the virtual Vicon: `rate_hz` [100], `noise_m` (position std dev) [0.0005], `heading_noise_deg` [0], `seed` [1] |
 //! | `[[human]]` | a scripted human (see [`HumanConfig`]) |
 //! | `[[recorded]]` | real people from an ETH/UCY file (see [`RecordedConfig`]) |
@@ -42,6 +43,7 @@
 
 use onav_bus::MAX_BODIES;
 use onav_nav::params::{NavConfig, NavParams, ParamError, PlatformLimits};
+use onav_nav::safety::SafetyConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -72,6 +74,9 @@ pub struct Scenario {
     /// The law's parameters.
     #[serde(default)]
     pub nav: NavConfig,
+    /// The speed governor.
+    #[serde(default)]
+    pub safety: SafetyConfig,
     /// The virtual Vicon.
     #[serde(default)]
     pub mocap: MocapConfig,
@@ -345,9 +350,10 @@ impl Scenario {
         }
     }
 
-    /// The law's parameters (the `[nav]` table resolved and validated).
+    /// The law's parameters (the `[nav]` table resolved, with the `[safety]` table's governor,
+    /// validated).
     pub fn nav_params(&self) -> Result<NavParams, ScenarioError> {
-        Ok(self.nav.resolve()?)
+        Ok(self.nav.resolve_with(&self.safety)?)
     }
 
     /// Checks every value; the error names the key at fault.
@@ -616,6 +622,18 @@ speed = 1.09
         assert!(err.starts_with("mocap.rate_hz"), "{err}");
         let err = err_of(&format!("{HEAD_ON}[mocap]\nnoise_m = -0.001\n"));
         assert!(err.starts_with("mocap.noise_m"), "{err}");
+        let err = err_of(&format!(
+            "{HEAD_ON}[safety]\nenabled = true\nradius_m = 0\n"
+        ));
+        assert!(err.starts_with("safety.radius_m"), "{err}");
+        let on = Scenario::from_toml_str(
+            &format!("{HEAD_ON}[safety]\nenabled = true\n"),
+            Path::new("."),
+        )
+        .expect("ok");
+        assert!(on.nav_params().expect("ok").safety.enabled);
+        let off = Scenario::from_toml_str(HEAD_ON, Path::new(".")).expect("ok");
+        assert!(!off.nav_params().expect("ok").safety.enabled);
     }
 
     #[test]
