@@ -8,8 +8,11 @@
 //!
 //! Recorded: the ETH/UCY text format, one observation a line, `frame ped_id x y` (metres), 25 frames/s, frames
 //! stepping by 10 (2.5 Hz). A person is present only between their first and last annotation; positions in
-//! between are interpolated linearly, and the heading is the direction of motion of the current segment (kept
-//! from the previous segment while the person stands still).
+//! between are interpolated linearly. The heading is the direction of motion over the last
+//! [`HEADING_WINDOW_S`] (0.4 s, one ETH/UCY annotation interval) up to the end of the current segment: at
+//! 2.5 Hz that is the segment itself, at 100 Hz the last 40 segments, so the heading does not depend on the
+//! sampling rate. A displacement under 2 cm over that window is standing still: the heading is kept from
+//! before (a person standing from the start takes the heading of their first move).
 
 use crate::scenario::{Behaviour, HumanConfig};
 use nalgebra::Vector2;
@@ -18,8 +21,12 @@ use std::path::{Path, PathBuf};
 /// Frames per second of the ETH/UCY videos.
 pub const ETH_FPS: f64 = 25.0;
 
-/// A segment shorter than this (m) gives no heading: the person is standing.
+/// A displacement over [`HEADING_WINDOW_S`] shorter than this (m) gives no heading: the person is standing.
 const STANDING_STEP_M: f64 = 0.02;
+
+/// The window a recorded person's heading is taken over, s: the motion from this long before the end of the
+/// current segment to its end (at least the segment itself).
+pub const HEADING_WINDOW_S: f64 = 0.4;
 
 /// Where a mover is at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -150,7 +157,8 @@ pub struct Track {
     pub ped_id: u32,
     /// The annotations, in increasing time.
     pub points: Vec<TrackPoint>,
-    /// The heading of each segment `points[i] -> points[i + 1]` (one fewer than points, or one for a single point).
+    /// The heading over each segment `points[i] -> points[i + 1]` (one fewer than points, or one for a single
+    /// point): the direction of motion over the window ending with the segment.
     headings: Vec<f64>,
 }
 
@@ -184,8 +192,15 @@ impl Track {
         points.dedup_by(|b, a| a.t == b.t);
         let mut headings = Vec::with_capacity(points.len());
         let mut last: Option<f64> = None;
-        for w in points.windows(2) {
-            let d = w[1].position - w[0].position;
+        // `from`: the first point within the window before the end of segment i (never after i).
+        let mut from = 0;
+        for i in 0..points.len().saturating_sub(1) {
+            let end = &points[i + 1];
+            // A little slack so samples exactly one window apart count as inside it.
+            while from < i && points[from].t < end.t - HEADING_WINDOW_S - 1e-9 {
+                from += 1;
+            }
+            let d = end.position - points[from].position;
             let h = if d.norm() >= STANDING_STEP_M {
                 Some(libm::atan2(d.y, d.x))
             } else {
@@ -419,6 +434,67 @@ mod tests {
         let s = moved.at(0.0);
         assert!(s.present && s.position.norm() < 1e-9);
         assert!((moved.at(0.1).heading - (libm::atan2(0.2, 1.11) + FRAC_PI_2)).abs() < 1e-9);
+    }
+
+    /// A person walking a gentle curve at 1.2 m/s for 8 s, standing 3 s, then walking off at an angle, sampled
+    /// every `dt` s.
+    fn curving_walk(dt: f64) -> Track {
+        let at = |t: f64| -> Vector2<f64> {
+            if t <= 8.0 {
+                v(1.2 * t, 0.8 * libm::sin(0.25 * t))
+            } else if t <= 11.0 {
+                v(9.6, 0.8 * libm::sin(2.0))
+            } else {
+                v(9.6, 0.8 * libm::sin(2.0)) + v(-0.6, 0.9) * (t - 11.0)
+            }
+        };
+        let n = (16.0 / dt).round() as usize;
+        let points = (0..=n)
+            .map(|k| {
+                let t = k as f64 * dt;
+                TrackPoint { t, position: at(t) }
+            })
+            .collect();
+        Track::new(7, points)
+    }
+
+    #[test]
+    fn headings_from_motion_do_not_depend_on_the_sampling_rate() {
+        // 2.5 Hz as ETH/UCY annotates, and 100 Hz (1.2 cm a sample, under the 2 cm a step needs).
+        let slow = curving_walk(0.4);
+        let fast = curving_walk(0.01);
+        let mut worst = 0.0f64;
+        for k in 0..1600 {
+            let t = k as f64 * 0.01 + 0.005;
+            if (t - 11.0).abs() < 0.4 {
+                // The 2.5 Hz annotation interval holding the setting off: its chord already points the
+                // new way at 10.8 s, which no rate-independent rule can match.
+                continue;
+            }
+            let (a, b) = (slow.at(t), fast.at(t));
+            assert!(a.present && b.present, "t {t}");
+            let diff = angle_between(a.heading, b.heading);
+            worst = worst.max(diff);
+            assert!(
+                diff < 3f64.to_radians(),
+                "t {t}: 2.5 Hz {} vs 100 Hz {}",
+                a.heading,
+                b.heading
+            );
+        }
+        // Standing (8 to 11 s) keeps the heading of the curve's end, at both rates.
+        let end = libm::atan2(0.8 * 0.25 * libm::cos(2.0), 1.2);
+        assert!(angle_between(fast.at(10.0).heading, end) < 2f64.to_radians());
+        assert!(angle_between(slow.at(10.0).heading, end) < 2f64.to_radians());
+        // Walking off: the new direction.
+        let off = libm::atan2(0.9, -0.6);
+        assert!(angle_between(fast.at(13.0).heading, off) < 1e-6);
+        assert!(angle_between(slow.at(13.0).heading, off) < 1e-6);
+        assert!(worst > 0.0, "the curve makes the rates differ a little");
+    }
+
+    fn angle_between(a: f64, b: f64) -> f64 {
+        onav_nav::law::wrap(a - b).abs()
     }
 
     #[test]
