@@ -16,16 +16,25 @@
 //! **Time to collision.** With p = x_h - x_r and w = v_h - v_r (the robot driving on at the
 //! law's speed V_r along its heading), the TTC is the least t >= 0 with |p + w t| <= `radius_m`
 //! ([`time_to_collision`]): 0 when already that close, infinite when the two never come that
-//! close. Braking helps only against a contact at the robot's front, so a human counts when the
-//! contact point p + w t lies ahead of the robot's centre (in the half plane its heading points
-//! into); a human overtaking from behind, whom braking would only help to hit the robot, does not.
+//! close. A human counts only when braking can help against it:
+//! - standing still would keep it farther away than driving on: its closest approach over the
+//!   next `ttc_slow_s` to the robot standing where it is, min |p + v_h t|, beats that to the
+//!   robot driving on, min |p + w t| ([`closest_approach`]). A human crossing ahead counts; one
+//!   walking at the robot, who would walk into it standing still too, does not: only the law's
+//!   heading can avoid that one, and a robot stopped in a person's way cannot step aside (the
+//!   recorded crowds of `onav-sim crowd` showed it: driving along the walking direction, a
+//!   governor braking for everyone was passed within the collision radius by more people than
+//!   the law alone, most of them walking into the stopped robot);
+//! - and the contact point p + w t lies ahead of the robot's centre (in the half plane its
+//!   heading points into): a human overtaking from behind does not count.
 //!
 //! **Scale.** Per counted human, the TTC gives clamp((ttc - ttc_stop_s) / (ttc_slow_s -
-//! ttc_stop_s), 0, 1), and a human ahead of the robot (bearing within +-90 degrees) at distance
-//! d gives clamp((d - stop_distance_m) / (slow_distance_m - stop_distance_m), 0, 1); the scale
-//! is the least of them all (1 with no human): 1 when every TTC is above `ttc_slow_s` and every
-//! human ahead farther than `slow_distance_m`, 0 at `ttc_stop_s` or `stop_distance_m`
-//! ([`speed_scale`]). The command is the law's speed times the scale, then limited to the
+//! ttc_stop_s), 0, 1); and any human ahead of the robot (bearing within +-90 degrees, counted
+//! or not) at distance d gives clamp((d - stop_distance_m) / (slow_distance_m -
+//! stop_distance_m), 0, 1), so that should a contact come at close range the robot is at rest
+//! (passive safety). The scale is the least of them all (1 with no human): 1 when every TTC is
+//! above `ttc_slow_s` and every human ahead farther than `slow_distance_m`, 0 at `ttc_stop_s` or
+//! `stop_distance_m` ([`speed_scale`]). The command is the law's speed times the scale, then limited to the
 //! platform's deceleration: it never falls by more than `accel_max * dt` in one tick
 //! ([`govern`]); the law's own acceleration limit applies on the way back up.
 //!
@@ -227,6 +236,17 @@ pub fn time_to_collision(p: Vector2<f64>, w: Vector2<f64>, radius: f64) -> f64 {
     c / (-b + disc.sqrt())
 }
 
+/// The least of |p + w t| over t in [0, horizon].
+pub fn closest_approach(p: Vector2<f64>, w: Vector2<f64>, horizon: f64) -> f64 {
+    let ww = w.norm_squared();
+    let t = if ww > 0.0 {
+        (-p.dot(&w) / ww).clamp(0.0, horizon)
+    } else {
+        0.0
+    };
+    (p + w * t).norm()
+}
+
 /// The scale of one human's TTC and of its distance if it is ahead (see the module docs).
 pub fn speed_scale(ttc: f64, distance_ahead: Option<f64>, params: &SafetyParams) -> f64 {
     let ramp = |x: f64, lo: f64, hi: f64| ((x - lo) / (hi - lo)).clamp(0.0, 1.0);
@@ -408,15 +428,21 @@ pub fn govern(
     let mut ttc_id = NO_FOCAL;
     for (i, human) in humans.iter().enumerate() {
         let p = human.position - robot.position;
-        let w = filter.velocity(i, human, dt) - v_robot;
+        let v_h = filter.velocity(i, human, dt);
+        let w = v_h - v_robot;
+        // Braking helps only against a human who would stay farther from the robot standing
+        // where it is than from the robot driving on.
+        let horizon = params.ttc_slow_s;
+        let brakeable = closest_approach(p, v_h, horizon) > closest_approach(p, w, horizon);
         let ttc = time_to_collision(p, w, params.radius_m);
-        // Only a contact at the robot's front is one braking avoids.
-        let counted = ttc.is_finite() && (p + w * ttc).dot(&heading) > 0.0;
+        // And only a contact at the robot's front.
+        let counted = brakeable && ttc.is_finite() && (p + w * ttc).dot(&heading) > 0.0;
         let ttc = if counted { ttc } else { f64::INFINITY };
         if ttc < ttc_min {
             ttc_min = ttc;
             ttc_id = human.id;
         }
+        // Near, anyone ahead: should a contact come, the robot is at rest (passive safety).
         let ahead = (p.dot(&heading) > 0.0).then(|| p.norm());
         scale = scale.min(speed_scale(ttc, ahead, params));
     }
@@ -537,31 +563,42 @@ mod tests {
     }
 
     #[test]
-    fn a_human_walking_into_the_robots_path_slows_it_and_one_behind_does_not() {
+    fn a_human_crossing_the_robots_path_slows_it_and_one_braking_cannot_avoid_does_not() {
         let p = SafetyParams::LAB;
         let dt = 0.01;
         let robot = RobotPose {
             position: v(0.0, 0.0),
             theta: FRAC_PI_2,
         };
-        // Head-on, 3 m ahead, walking at 1.2 m/s towards the robot (closing 1.9 m/s at V_r 0.7):
-        // TTC (3 - 0.6) / 1.9 = 1.26 s, between the stop and slow thresholds.
-        let (filter, h) = walked(v(0.0, -1.2), 100, dt);
-        let h = Human {
-            position: v(0.0, 3.0),
+        // From the left at 1.5 m/s, on a collision course with the robot at V_r 0.7 (both at
+        // (0, 1.4) after 2 s): TTC (|p| - 0.6) / |w|, between the stop and slow thresholds.
+        // Standing still, the robot would see the human pass 1.4 m in front: braking helps.
+        let (filter, h) = walked(v(1.5, 0.0), 100, dt);
+        let crossing = Human {
+            position: v(-3.0, 1.4),
             ..h
         };
-        let g = govern(&robot, &[h], &filter, 0.7, 0.7, &nav(20.0), dt);
-        assert!((g.ttc - 2.4 / 1.9).abs() < 1e-6, "{g:?}");
+        let g = govern(&robot, &[crossing], &filter, 0.7, 0.7, &nav(20.0), dt);
+        let want_ttc = (v(-3.0, 1.4).norm() - 0.6) / v(1.5, -0.7).norm();
+        assert!((g.ttc - want_ttc).abs() < 1e-6, "{g:?}");
         assert_eq!(g.ttc_id, 4);
         let want = (g.ttc - p.ttc_stop_s) / (p.ttc_slow_s - p.ttc_stop_s);
         assert!((g.scale - want).abs() < 1e-6, "{g:?}");
-        // 0.7 x 0.13 is a drop the platform's 20 m/s² allow only down to 0.5 in one tick.
+        // 0.7 x 0.32 is a drop the platform's 20 m/s² allow only down to 0.5 in one tick.
         assert!((g.v - 0.5).abs() < 1e-12, "{g:?}");
-        let slow = govern(&robot, &[h], &filter, 0.7, 0.1, &nav(20.0), dt);
+        let slow = govern(&robot, &[crossing], &filter, 0.7, 0.1, &nav(20.0), dt);
         assert!((slow.v - 0.7 * want).abs() < 1e-6, "{slow:?}");
-        // The same human behind the robot, walking the same way faster (overtaking): braking
-        // would not help, so it does not count.
+        // Head-on, walking at the robot: it would walk into the robot standing still too, so
+        // braking does not avoid it (the law's heading must): no slowing.
+        let (filter, h) = walked(v(0.0, -1.2), 100, dt);
+        let head_on = Human {
+            position: v(0.0, 3.0),
+            ..h
+        };
+        let g = govern(&robot, &[head_on], &filter, 0.7, 0.7, &nav(20.0), dt);
+        assert_eq!((g.scale, g.ttc, g.ttc_id), (1.0, f64::INFINITY, NO_FOCAL));
+        // Behind the robot, walking the same way faster (overtaking): braking would only help
+        // it to hit the robot, so it does not count.
         let (filter, h) = walked(v(0.0, 1.5), 100, dt);
         let behind = Human {
             position: v(0.0, -2.0),
@@ -577,6 +614,18 @@ mod tests {
         let behind = human(1, 0.1, -0.5);
         let g = govern(&robot, &[behind], &filter, 0.7, 0.7, &nav(20.0), dt);
         assert_eq!(g.scale, 1.0);
+    }
+
+    #[test]
+    fn closest_approach_is_within_the_horizon() {
+        assert!((closest_approach(v(-3.0, 1.4), v(1.5, 0.0), 3.0) - 1.4).abs() < 1e-12);
+        // Reached only after the horizon: the distance at its end.
+        assert!(
+            (closest_approach(v(-3.0, 1.4), v(1.5, 0.0), 1.0) - v(-1.5, 1.4).norm()).abs() < 1e-12
+        );
+        // Moving away: now.
+        assert_eq!(closest_approach(v(0.0, 2.0), v(0.0, 1.0), 3.0), 2.0);
+        assert_eq!(closest_approach(v(0.0, 2.0), v(0.0, 0.0), 3.0), 2.0);
     }
 
     #[test]

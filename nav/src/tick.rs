@@ -215,15 +215,16 @@ mod tests {
             position: Vector2::new(0.0, 0.0),
             theta: core::f64::consts::FRAC_PI_2,
         };
-        // A human 2 m ahead walking at the robot: the law alone drives on at full speed.
+        // A human crossing from the left, on a collision course (both at (0, 1.4) after 2 s)
+        // and outside the law's field of view: the law alone drives on at full speed.
         let run = |params: &NavParams| {
             let mut core = LoopLaw::default();
             let mut out = None;
             for tick in 0..50u64 {
                 let human = Human {
                     id: 3,
-                    position: Vector2::new(0.2, 2.0 - 0.012 * tick as f64),
-                    heading: -core::f64::consts::FRAC_PI_2,
+                    position: Vector2::new(-3.0 + 0.015 * tick as f64, 1.4),
+                    heading: 0.0,
                 };
                 let humans = [human];
                 let held = HeldInput {
@@ -236,11 +237,11 @@ mod tests {
             }
             out.unwrap()
         };
-        let off = run(&NavParams::deadlock());
+        let off = run(&NavParams::two_human());
         assert_eq!(off.nav.speed_scale, 1.0);
         assert_eq!(off.nav.ttc, f64::INFINITY);
         assert_eq!(off.nav.ttc_id, onav_bus::NO_FOCAL);
-        let mut params = NavParams::deadlock();
+        let mut params = NavParams::two_human();
         params.safety = SafetyParams::LAB;
         let on = run(&params);
         assert!(on.nav.speed_scale < 1.0, "{:?}", on.nav);
