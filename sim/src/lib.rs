@@ -4,7 +4,9 @@
 //! - [`grid`]: the paper's 9 configurations x 2 betas x N seeds;
 //! - [`plot`]: the PNGs, one module per figure (trial, grid, bifurcation);
 //! - [`files`]: a trial's directory (`summary.json`, `trajectory.csv`, `trial.png`);
-//! - [`live`]: the lab as a process (`onav-sim live`), on the bus or as Vicon UDP.
+//! - [`live`]: the lab as a process (`onav-sim live`), on the bus or as Vicon UDP;
+//! - [`crowd`]: beyond the paper, the robot crossing a recorded ETH/UCY crowd (`onav-sim crowd`):
+//!   a straight line, the law, and the law with the speed governor.
 //!
 //! ```
 //! use onav_sim::grid::{grid_scenario, Lean};
@@ -16,6 +18,7 @@
 //! assert!(!result.metrics.collided && !result.metrics.deadlock);
 //! ```
 
+pub mod crowd;
 pub mod files;
 pub mod grid;
 pub mod live;

@@ -1,4 +1,5 @@
-//! `onav-sim`: the virtual lab's command line (trial, grid, bifurcation); the work is in the `onav_sim` library.
+//! `onav-sim`: the virtual lab's command line (trial, grid, bifurcation, live, crowd); the work is in the `onav_sim`
+//! library.
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -57,6 +58,30 @@ enum Command {
         /// Override where frames go: `bus`, or `vicon-udp ADDR:PORT`.
         #[arg(long, num_args = 1..=2, value_names = ["KIND", "ADDR"])]
         emit: Option<Vec<String>>,
+    },
+    /// Beyond the paper: crosses the robot through a recorded ETH/UCY scene in N time windows, as a
+    /// straight line, with the law, and with the law and the speed governor; counts the people
+    /// each passed within the collision radius. Writes summary.json, windows.csv, table.md and
+    /// crowd.png.
+    Crowd {
+        /// The ETH/UCY file (`frame ped_id x y`).
+        #[arg(long)]
+        scene: PathBuf,
+        /// How many time windows, spread over the recording.
+        #[arg(long, default_value_t = 10)]
+        windows: usize,
+        /// The law preset.
+        #[arg(long, default_value = "two-human")]
+        preset: String,
+        /// A robot-human distance below this counts as passing within it, m.
+        #[arg(long, default_value_t = 0.4)]
+        collision_radius: f64,
+        /// The course: `across` the main walking direction (crossing the stream) or `along` it.
+        #[arg(long, default_value = "across")]
+        course: String,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// The pitchfork of the reduced opinion dynamics for b = 0 and b = 0.5 (the paper's Fig. 4a/4b).
     Bifurcation {
@@ -132,6 +157,34 @@ fn main() -> Result<()> {
                 trials_s,
                 threads,
                 plotted.elapsed().as_secs_f64(),
+                out.display()
+            );
+        }
+        Command::Crowd {
+            scene,
+            windows,
+            preset,
+            collision_radius,
+            course,
+            out,
+        } => {
+            let mut options = onav_sim::crowd::CrowdOptions::new(scene, windows);
+            options.axis = match course.as_str() {
+                "across" => onav_sim::crowd::CourseAxis::Across,
+                "along" => onav_sim::crowd::CourseAxis::Along,
+                other => anyhow::bail!("--course {other:?}: across or along"),
+            };
+            options.preset = preset;
+            options.collision_radius_m = collision_radius;
+            let started = Instant::now();
+            let report = onav_sim::crowd::run_crowd(&options)?;
+            let ran_s = started.elapsed().as_secs_f64();
+            onav_sim::crowd::write_crowd(&report, &out)?;
+            print!("{}", report.table());
+            println!(
+                "{} windows x 3 robots in {:.2} s -> {}",
+                report.windows.len(),
+                ran_s,
                 out.display()
             );
         }
