@@ -14,6 +14,8 @@
 //!   `.hgrm` files and plots (`onav-replay bench`).
 //! - [`resim`]: every logged tick recomputed through the loop's own pure tick and compared bit
 //!   for bit (`onav-replay resim`).
+//! - [`whatif`]: a logged trial's humans open loop, the robot closed loop through the Jackal
+//!   model with other parameters (`onav-replay resim --set KEY=VALUE --out DIR`).
 //! - [`recover`]: a crashed file rewritten with a footer (the logger's implementation), and a
 //!   trial copied with an edit (`onav-replay recover`).
 //!
@@ -36,3 +38,4 @@ pub mod recover;
 pub mod resim;
 pub mod source;
 pub mod stats;
+pub mod whatif;

@@ -200,8 +200,8 @@ struct Resim {
     ticks: u64,
 }
 
-/// The health a logged tick was in (see the module docs).
-fn logged_health(cmd: &DriveCommand) -> Health {
+/// The health a logged tick was in (see the module docs); the what-if takes it too.
+pub(crate) fn logged_health(cmd: &DriveCommand) -> Health {
     match DriveMode::try_from(cmd.mode) {
         Ok(DriveMode::Failsafe) => Health::Failsafe(FailsafeCause::Stale),
         Ok(DriveMode::Hold) if cmd.input_seq == u64::MAX => Health::WaitingForFirstFrame,

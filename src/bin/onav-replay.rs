@@ -1,6 +1,7 @@
 //! `onav-replay`: play, bench, resim and recover onav trial files (see the `onav_replay` docs).
 //!
-//! Exit codes: 0 success (resim: identical), 1 resim diverged, 2 an error (named on stderr).
+//! Exit codes: 0 success (resim: identical; a what-if written), 1 resim diverged, 2 an error
+//! (named on stderr).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -18,6 +19,7 @@ use onav_replay::bench::{run_bench, summary_table, write_outputs, BenchOptions};
 use onav_replay::play::{play, PlayOptions, Progress};
 use onav_replay::resim::{resim, Verdict};
 use onav_replay::source::{open_source, survey, SourceKind};
+use onav_replay::whatif::{whatif, write_whatif, WhatIfOptions};
 use onav_rt::sched::{apply_rt_settings, sleep_until_ns, RtSettings};
 
 #[derive(Parser)]
@@ -103,9 +105,20 @@ enum Cmd {
         with_logger: bool,
     },
     /// Recompute every logged tick from the frame it used and compare with the log, bit for bit.
+    /// With --set: a what-if instead, the logged humans open loop and the robot closed loop
+    /// through the Jackal model with the changed parameters; plots and metrics into --out.
     Resim {
         /// The trial file.
         trial: PathBuf,
+        /// A [nav] or [safety] key and its value, e.g. beta_deg=30 (repeatable): a what-if.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Where the what-if's whatif.png, trajectory.csv and metrics.json go.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// How long the what-if robot may drive on after the log ends, s.
+        #[arg(long, default_value_t = 10.0)]
+        extend: f64,
     },
     /// Rewrite a crashed trial file (no footer) into a finished one.
     Recover {
@@ -265,7 +278,37 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Cmd::Resim { trial } => {
+        Cmd::Resim {
+            trial,
+            set,
+            out,
+            extend,
+        } => {
+            match (set.is_empty(), out) {
+                (true, Some(_)) => anyhow::bail!(
+                    "--out is for a what-if: give at least one --set KEY=VALUE (without --set, resim compares the log bit for bit and writes nothing)"
+                ),
+                (false, None) => anyhow::bail!("--set makes a what-if: give --out DIR for its plots and metrics"),
+                (false, Some(out)) => {
+                    let mut options = WhatIfOptions::new(set);
+                    options.extend_s = extend;
+                    let report = whatif(&trial, &options)?;
+                    write_whatif(&report, &out)?;
+                    print!("{}", report.table());
+                    println!(
+                        "what-if: {} logged ticks{} -> {}/whatif.png, trajectory.csv, metrics.json",
+                        report.logged_ticks,
+                        if report.extended_ticks > 0 {
+                            format!(", {} more after the log's end", report.extended_ticks)
+                        } else {
+                            String::new()
+                        },
+                        out.display()
+                    );
+                    return Ok(ExitCode::SUCCESS);
+                }
+                (true, None) => {}
+            }
             let report = resim(&trial)?;
             println!("{}", report.recovery);
             if report.cut_off > 0 {
