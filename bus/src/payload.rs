@@ -403,13 +403,28 @@ pub struct NavState {
     /// How many humans were candidates (in range, in view, approaching).
     pub candidates: u32,
     /// tanh(z): the opinion as it turns the heading (omega = k sin(beta tanh(z) + phi)).
+    #[msg(default_if_absent)]
     pub tanh_z: f64,
     /// The critical attention u* = d / alpha: above it the robot leaves deadlock (z = 0).
+    #[msg(default_if_absent)]
     pub u_star: f64,
     /// The goal the law steered to, x, m.
+    #[msg(default_if_absent)]
     pub goal_x: f64,
     /// The goal the law steered to, y, m.
+    #[msg(default_if_absent)]
     pub goal_y: f64,
+    /// The speed governor's scale of the law's forward speed, in [0, 1] (1 with the governor
+    /// off, and in files written before the governor existed).
+    #[msg(default_if_absent)]
+    pub speed_scale: f64,
+    /// The least time to collision over the humans ahead, s (inf: none on a collision course,
+    /// or the governor off).
+    #[msg(default_if_absent)]
+    pub ttc: f64,
+    /// Body id of the human with the least time to collision, or [`NO_FOCAL`].
+    #[msg(default_if_absent)]
+    pub ttc_id: i64,
 }
 
 impl Default for NavState {
@@ -434,6 +449,9 @@ impl Default for NavState {
             u_star: 0.0,
             goal_x: 0.0,
             goal_y: 0.0,
+            speed_scale: 1.0,
+            ttc: f64::INFINITY,
+            ttc_id: NO_FOCAL,
         }
     }
 }

@@ -13,9 +13,7 @@ use std::path::{Path, PathBuf};
 use crate::config::StackConfig;
 
 /// The order processes are stopped in (`view` for the stacks that have one).
-pub const STOP_ORDER: [&str; 7] = [
-    "loop", "ingest", "sim", "replay", "drive", "view", "logger",
-];
+pub const STOP_ORDER: [&str; 7] = ["loop", "ingest", "sim", "replay", "drive", "view", "logger"];
 
 /// How long the logger, asked to stop while a trial file is open, waits for the loop's Stop
 /// (which finishes the file) before it finishes the file itself (`onav-logger --await-stop`):

@@ -786,7 +786,13 @@ mod tests {
         bound: Duration,
     ) -> (Option<&'static str>, Vec<String>) {
         let mut said = Vec::new();
-        let escalated = stop_in_order(running, requests, bound, &mut |e| said.push(e.to_string()), None);
+        let escalated = stop_in_order(
+            running,
+            requests,
+            bound,
+            &mut |e| said.push(e.to_string()),
+            None,
+        );
         (escalated, said)
     }
 
@@ -831,14 +837,14 @@ mod tests {
             &requests,
             STOP_BOUND,
             &mut |e| {
-            match &e {
-                // The second request once the stop began, the third once the second was noted.
-                Event::Stopping { .. } | Event::StillStopping { .. } => {
-                    requests.request();
+                match &e {
+                    // The second request once the stop began, the third once the second was noted.
+                    Event::Stopping { .. } | Event::StillStopping { .. } => {
+                        requests.request();
+                    }
+                    _ => {}
                 }
-                _ => {}
-            }
-            said.push(e.to_string());
+                said.push(e.to_string());
             },
             None,
         );

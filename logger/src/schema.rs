@@ -823,6 +823,9 @@ pub(crate) mod tests {
             u_star: 5.0,
             goal_x: -0.0,
             goal_y: 6.1,
+            speed_scale: 0.5,
+            ttc: f64::INFINITY,
+            ttc_id: -1,
         }
     }
 
@@ -1136,9 +1139,22 @@ pub(crate) mod tests {
             w.u64(p.input_seq);
         }
 
-        /// The old hand-written encoder of NavState.
+        /// The old hand-written encoder of NavState, with the governor's fields at the end.
         pub(super) fn state(p: &NavState, buf: &mut Vec<u8>) {
             let mut w = CdrWriter::new(buf);
+            state_fields_before_governor(p, &mut w);
+            w.f64(p.speed_scale);
+            w.f64(p.ttc);
+            w.i64(p.ttc_id);
+        }
+
+        /// NavState as written before the speed governor (no `speed_scale`, `ttc`, `ttc_id`).
+        pub(super) fn state_before_governor(p: &NavState, buf: &mut Vec<u8>) {
+            let mut w = CdrWriter::new(buf);
+            state_fields_before_governor(p, &mut w);
+        }
+
+        fn state_fields_before_governor(p: &NavState, w: &mut CdrWriter<'_>) {
             w.u64(p.seq);
             w.u64(p.tick);
             w.u64(p.stamp_ns);
@@ -1237,10 +1253,42 @@ pub(crate) mod tests {
                 robot_theta: r.f64().ok()?,
                 mode: r.u32().ok()?,
                 candidates: r.u32().ok()?,
-                tanh_z: r.f64().ok()?,
-                u_star: r.f64().ok()?,
-                goal_x: r.f64().ok()?,
-                goal_y: r.f64().ok()?,
+                // Files written before the live view's fields, or the governor's, end here.
+                tanh_z: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                u_star: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                goal_x: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                goal_y: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                speed_scale: if r.remaining() == 0 {
+                    1.0
+                } else {
+                    r.f64().ok()?
+                },
+                ttc: if r.remaining() == 0 {
+                    f64::INFINITY
+                } else {
+                    r.f64().ok()?
+                },
+                ttc_id: if r.remaining() == 0 {
+                    onav_bus::NO_FOCAL
+                } else {
+                    r.i64().ok()?
+                },
             })
         }
 
@@ -1392,6 +1440,12 @@ pub(crate) mod tests {
             "float64 u_star\n",
             "float64 goal_x\n",
             "float64 goal_y\n",
+            "# The governor's speed scale.\n",
+            "float64 speed_scale\n",
+            "# The least time to collision, s.\n",
+            "float64 ttc\n",
+            "# Body id of the human with the least time to collision.\n",
+            "int64 ttc_id\n",
         );
 
         /// `onav_msgs/msg/TickTiming`.
@@ -1599,6 +1653,9 @@ pub(crate) mod tests {
             u_star: noise.float(),
             goal_x: noise.float(),
             goal_y: noise.float(),
+            speed_scale: noise.float(),
+            ttc: noise.float(),
+            ttc_id: noise.next() as i64,
         }
     }
 
@@ -1703,6 +1760,25 @@ pub(crate) mod tests {
             event.encode_cdr(&mut got);
             reference::event(&event, &mut want);
             assert_eq!(got, want, "event of round {round}");
+        }
+    }
+
+    #[test]
+    fn a_state_written_before_the_governor_decodes_with_the_governor_off() {
+        let mut noise = Noise(0x3c6e_f372_fe94_f82b);
+        let mut buf = Vec::new();
+        for _ in 0..100 {
+            let state = noisy_state(&mut noise);
+            reference::state_before_governor(&state, &mut buf);
+            let old = NavState::decode_cdr(&buf).expect("an old state decodes");
+            let want = NavState {
+                speed_scale: 1.0,
+                ttc: f64::INFINITY,
+                ttc_id: onav_bus::NO_FOCAL,
+                ..state
+            };
+            assert!(same(&old, &want), "{old:?}\nwant {want:?}");
+            agree(&buf, reference::decode_state, "old state");
         }
     }
 

@@ -459,6 +459,9 @@ fn state_value(m: &NavState) -> Value {
         ("u_star", f(m.u_star)),
         ("goal_x", f(m.goal_x)),
         ("goal_y", f(m.goal_y)),
+        ("speed_scale", f(m.speed_scale)),
+        ("ttc", f(m.ttc)),
+        ("ttc_id", Value::I(m.ttc_id)),
     ])
 }
 
@@ -653,6 +656,9 @@ fn any_state() -> impl Strategy<Value = NavState> {
                 u_star: b[2],
                 goal_x: b[3],
                 goal_y: b[4],
+                speed_scale: b[1],
+                ttc: b[2],
+                ttc_id: focal_id ^ b[0].to_bits() as i64,
             },
         )
 }

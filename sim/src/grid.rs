@@ -177,6 +177,7 @@ pub fn grid_scenario_with(
             beta_deg: Some(beta_deg),
             ..NavConfig::default()
         },
+        safety: Default::default(),
         mocap: MocapConfig {
             seed,
             ..MocapConfig::default()

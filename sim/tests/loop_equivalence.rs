@@ -96,6 +96,7 @@ fn a_lockstep_trial_and_the_live_loops_tick_fed_its_frames_command_the_same() {
         stop_after_arrival_s: None,
         mode: LoopMode::Periodic,
         nav: scenario.nav.clone(),
+        safety: scenario.safety.clone(),
         rt: Default::default(),
     };
     let mut live = LiveLoop::open(&config, &loop_bus).expect("loop");

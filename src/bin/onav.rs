@@ -96,8 +96,7 @@ fn main() -> ExitCode {
             let stopping = Arc::new(AtomicBool::new(false));
             {
                 let stopping = stopping.clone();
-                if let Err(e) = ctrlc::set_handler(move || stopping.store(true, Ordering::SeqCst))
-                {
+                if let Err(e) = ctrlc::set_handler(move || stopping.store(true, Ordering::SeqCst)) {
                     let _ = write_line(
                         Forward::Stderr,
                         &format!("onav top: installing the signal handler: {e}"),

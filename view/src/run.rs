@@ -25,8 +25,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
-use onav_bus::ipc::{waitset, Bus, BusError, CallbackProgression, Subscriber};
 use onav_bus::clock::WallClock;
+use onav_bus::ipc::{waitset, Bus, BusError, CallbackProgression, Subscriber};
 use onav_bus::Payload;
 use onav_logger::schema::{
     encode_channels, sample_stamp_ns, Channel, Sample, MESSAGE_ENCODING, SCHEMA_ENCODING,

@@ -133,6 +133,9 @@ pub fn state(seq: u64) -> NavState {
         u_star: 5.0,
         goal_x: 0.0,
         goal_y: 6.1,
+        speed_scale: 0.5,
+        ttc: 2.5 - seq as f64 * 0.01,
+        ttc_id: 1,
     }
 }
 
