@@ -17,9 +17,11 @@
 //! |---|---|---|---|---|---|
 //! | `onav/mocap/frames` | [`MocapFrame`] | 512 | 1 | 4 | 16 |
 //! | `onav/robot/cmd` | [`DriveCommand`] | 256 | 1 | 4 | 16 |
+//! | `onav/robot/sent` | [`SentCommand`] | 256 | 1 | 4 | 16 |
 //! | `onav/control/state` | [`NavState`] | 256 | 1 | 4 | 16 |
 //! | `onav/control/timing` | [`TickTiming`] | 256 | 1 | 4 | 16 |
 //! | `onav/trial/events` | [`TrialEvent`] | 64 | 16 | 16 | 16 |
+//! | `onav/launch/health` | [`ProcessHealth`] | 16 | 1 | 2 | 16 |
 //!
 //! **Zero copy.** [`Publisher::loan`] lends a sample in shared memory that the publisher writes
 //! in place (ingest parses each datagram straight into it) and [`Loan::send`]s; a subscriber's
@@ -101,7 +103,9 @@ pub type LocalService = iceoryx2::service::local::Service;
 type ReceivedSample<S, T> = iceoryx2::sample::Sample<S, T, ()>;
 
 use crate::clock::monotonic_ns;
-use crate::payload::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
+use crate::payload::{
+    DriveCommand, MocapFrame, NavState, ProcessHealth, SentCommand, TickTiming, TrialEvent,
+};
 use crate::service;
 
 /// Environment variable holding the per-run iceoryx2 prefix; every process of a run reads it.
@@ -150,11 +154,23 @@ pub mod qos {
         max_subscribers: 16,
         max_nodes: 32,
     };
+    /// `onav/robot/sent`: the actuator (the drive, or the sim's Jackal; plus a test), at the
+    /// stream rate (the loop's rate, up to 1 kHz, and keep-alives).
+    pub const ROBOT_SENT: Qos = LOOP_OUTPUT;
     /// `onav/trial/events`: every process publishes, on change.
     pub const TRIAL_EVENTS: Qos = Qos {
         buffer: 64,
         history: 16,
         max_publishers: 16,
+        max_subscribers: 16,
+        max_nodes: 32,
+    };
+    /// `onav/launch/health`: the launcher, on change and every second; a late monitor gets the
+    /// newest.
+    pub const LAUNCH_HEALTH: Qos = Qos {
+        buffer: 16,
+        history: 1,
+        max_publishers: 2,
         max_subscribers: 16,
         max_nodes: 32,
     };
@@ -202,6 +218,7 @@ stamped_payload!(MocapFrame, MOCAP_FRAMES, MOCAP_FRAMES, publish_time_ns);
 stamped_payload!(DriveCommand, ROBOT_CMD, LOOP_OUTPUT, stamp_ns);
 stamped_payload!(NavState, CONTROL_STATE, LOOP_OUTPUT, stamp_ns);
 stamped_payload!(TrialEvent, TRIAL_EVENTS, TRIAL_EVENTS, stamp_ns);
+stamped_payload!(ProcessHealth, LAUNCH_HEALTH, LAUNCH_HEALTH, stamp_ns);
 
 /// [`TickTiming`] has no stamp of its own: its stamp is `publish_ns` (when the tick's
 /// DriveCommand was sent), which the loop sets; publishing leaves it unchanged.
@@ -216,6 +233,24 @@ impl Payload for TickTiming {
     }
     fn stamp_ns(&self) -> u64 {
         self.publish_ns
+    }
+    fn set_stamp_ns(&mut self, _ns: u64) {}
+}
+
+/// [`SentCommand`]'s stamp is the moment the velocity was written to the actuator, which the
+/// actuator sets (the drive stamps a `TwistStamped` from the same read); publishing leaves it
+/// unchanged.
+impl Payload for SentCommand {
+    const SERVICE: &'static str = service::ROBOT_SENT;
+    const QOS: Qos = qos::ROBOT_SENT;
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn stamp_ns(&self) -> u64 {
+        self.stamp_ns
     }
     fn set_stamp_ns(&mut self, _ns: u64) {}
 }
@@ -643,6 +678,15 @@ impl<S: Service> Bus<S> {
     pub fn cmd_subscriber(&self) -> Result<Subscriber<DriveCommand, S>, BusError> {
         self.subscriber()
     }
+    /// Publisher of [`SentCommand`]s on `onav/robot/sent` (the actuator: the drive, or the
+    /// sim's Jackal).
+    pub fn sent_publisher(&self) -> Result<Publisher<SentCommand, S>, BusError> {
+        self.publisher()
+    }
+    /// Subscriber of [`SentCommand`]s on `onav/robot/sent`.
+    pub fn sent_subscriber(&self) -> Result<Subscriber<SentCommand, S>, BusError> {
+        self.subscriber()
+    }
     /// Publisher of [`NavState`]s on `onav/control/state`.
     pub fn state_publisher(&self) -> Result<Publisher<NavState, S>, BusError> {
         self.publisher()
@@ -665,6 +709,14 @@ impl<S: Service> Bus<S> {
     }
     /// Subscriber of [`TrialEvent`]s on `onav/trial/events`.
     pub fn events_subscriber(&self) -> Result<Subscriber<TrialEvent, S>, BusError> {
+        self.subscriber()
+    }
+    /// Publisher of [`ProcessHealth`] on `onav/launch/health` (the launcher).
+    pub fn health_publisher(&self) -> Result<Publisher<ProcessHealth, S>, BusError> {
+        self.publisher()
+    }
+    /// Subscriber of [`ProcessHealth`] on `onav/launch/health` (monitors).
+    pub fn health_subscriber(&self) -> Result<Subscriber<ProcessHealth, S>, BusError> {
         self.subscriber()
     }
 }

@@ -248,6 +248,117 @@ impl Default for DriveCommand {
     }
 }
 
+/// Which actuator a [`SentCommand`] went to, as carried in [`SentCommand::actuator`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "ACTUATOR_")]
+pub enum Actuator {
+    /// The sim lab's Jackal (`onav-sim live`).
+    Sim = 0,
+    /// A ROS 2 robot, `geometry_msgs/msg/Twist` over DDS (`onav-drive`).
+    Ros2Twist = 1,
+    /// A ROS 2 robot, `geometry_msgs/msg/TwistStamped` over DDS (`onav-drive`).
+    Ros2TwistStamped = 2,
+}
+
+/// Why a [`SentCommand`] was sent, as carried in [`SentCommand::why`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "WHY_")]
+pub enum SentWhy {
+    /// A new DriveCommand, followed (held to the limits if `limited`; a hold or arrived
+    /// command's zero).
+    Stream = 0,
+    /// No new DriveCommand for one stream period: the current output again.
+    KeepAlive = 1,
+    /// Zero because the command asked for failsafe, had an unknown mode, or was not finite.
+    ZeroOnFailsafe = 2,
+    /// Zero because no command came for the timeout (loss of the loop).
+    ZeroOnLoss = 3,
+    /// Zero because the actuator is shutting down.
+    ZeroOnShutdown = 4,
+}
+
+/// What the robot was actually sent: one per velocity written to the actuator (after the
+/// drive's limits, keep-alives and zeros), so the log's `/cmd_vel` is what the robot heard,
+/// not the loop's intent ([`DriveCommand`]).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
+#[type_name("onav::SentCommand")]
+#[msg(
+    name = "onav_msgs/msg/SentCommand",
+    constants = Actuator,
+    constants = SentWhy
+)]
+pub struct SentCommand {
+    /// Publisher sequence number (no gaps).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC when the velocity was written to the actuator, ns.
+    pub stamp_ns: u64,
+    /// Forward speed sent, m/s (`linear.x`).
+    pub v: f64,
+    /// Turn rate sent, rad/s, counter-clockwise positive (`angular.z`).
+    pub omega: f64,
+    /// An [`Actuator`] code, one of `ACTUATOR_*`.
+    pub actuator: u32,
+    /// A [`SentWhy`] code, one of `WHY_*`.
+    pub why: u32,
+    /// 1 when the command was held to the speed or acceleration limits, else 0.
+    pub limited: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// `tick` of the DriveCommand it came from (`u64::MAX` if none).
+    pub cmd_tick: u64,
+    /// `seq` of the DriveCommand it came from (`u64::MAX` if none).
+    pub cmd_seq: u64,
+    /// The header stamp written with it, Unix ns (`TwistStamped`; 0 when the message has no
+    /// header).
+    pub header_stamp_ns: u64,
+}
+
+impl SentCommand {
+    /// A velocity sent to `actuator` for `why`, from no command (seq and stamp are filled in
+    /// by the publisher).
+    pub fn new(actuator: Actuator, why: SentWhy, v: f64, omega: f64) -> SentCommand {
+        SentCommand {
+            seq: 0,
+            stamp_ns: 0,
+            v,
+            omega,
+            actuator: actuator as u32,
+            why: why as u32,
+            limited: 0,
+            reserved: 0,
+            cmd_tick: u64::MAX,
+            cmd_seq: u64::MAX,
+            header_stamp_ns: 0,
+        }
+    }
+
+    /// The same, from the DriveCommand `cmd`.
+    pub fn from_command(mut self, cmd: &DriveCommand) -> SentCommand {
+        self.cmd_tick = cmd.tick;
+        self.cmd_seq = cmd.seq;
+        self
+    }
+
+    /// The actuator, if the code is valid.
+    pub fn actuator_kind(&self) -> Result<Actuator, UnknownCode> {
+        Actuator::try_from(self.actuator)
+    }
+
+    /// Why it was sent, if the code is valid.
+    pub fn sent_why(&self) -> Result<SentWhy, UnknownCode> {
+        SentWhy::try_from(self.why)
+    }
+}
+
+impl Default for SentCommand {
+    fn default() -> Self {
+        SentCommand::new(Actuator::Sim, SentWhy::Stream, 0.0, 0.0)
+    }
+}
+
 /// No focal human (stored in [`NavState::focal_id`]).
 pub const NO_FOCAL: i64 = -1;
 
@@ -291,6 +402,29 @@ pub struct NavState {
     pub mode: u32,
     /// How many humans were candidates (in range, in view, approaching).
     pub candidates: u32,
+    /// tanh(z): the opinion as it turns the heading (omega = k sin(beta tanh(z) + phi)).
+    #[msg(default_if_absent)]
+    pub tanh_z: f64,
+    /// The critical attention u* = d / alpha: above it the robot leaves deadlock (z = 0).
+    #[msg(default_if_absent)]
+    pub u_star: f64,
+    /// The goal the law steered to, x, m.
+    #[msg(default_if_absent)]
+    pub goal_x: f64,
+    /// The goal the law steered to, y, m.
+    #[msg(default_if_absent)]
+    pub goal_y: f64,
+    /// The speed governor's scale of the law's forward speed, in [0, 1] (1 with the governor
+    /// off, and in files written before the governor existed).
+    #[msg(default_if_absent)]
+    pub speed_scale: f64,
+    /// The least time to collision over the humans ahead, s (inf: none on a collision course,
+    /// or the governor off).
+    #[msg(default_if_absent)]
+    pub ttc: f64,
+    /// Body id of the human with the least time to collision, or [`NO_FOCAL`].
+    #[msg(default_if_absent)]
+    pub ttc_id: i64,
 }
 
 impl Default for NavState {
@@ -311,6 +445,13 @@ impl Default for NavState {
             robot_theta: 0.0,
             mode: DriveMode::Hold as u32,
             candidates: 0,
+            tanh_z: 0.0,
+            u_star: 0.0,
+            goal_x: 0.0,
+            goal_y: 0.0,
+            speed_scale: 1.0,
+            ttc: f64::INFINITY,
+            ttc_id: NO_FOCAL,
         }
     }
 }
@@ -341,6 +482,8 @@ pub struct TickTiming {
     pub overruns: u64,
     /// Mocap frames lost by the loop's subscriber (seq gaps) since start.
     pub input_gaps: u64,
+    /// wake_ns - deadline_ns (0 if it woke early): the wake-up lateness, for plots.
+    pub lateness_ns: u64,
 }
 
 /// The kind of a [`TrialEvent`].
@@ -437,6 +580,128 @@ impl TrialEvent {
 impl Default for TrialEvent {
     fn default() -> Self {
         TrialEvent::new(TrialEventKind::Note, Origin::Launcher, 0, "")
+    }
+}
+
+/// Most processes one [`ProcessHealth`] describes.
+pub const MAX_PROCESSES: usize = 8;
+/// Bytes of a process name, NUL padded.
+pub const PROCESS_NAME_LEN: usize = 16;
+
+/// What the launcher sees of one of its processes, as carried in [`ProcessEntry::state`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, MsgEnum)]
+#[msg(prefix = "STATE_")]
+pub enum ProcessState {
+    /// In the plan, not started yet.
+    Waiting = 0,
+    /// Started, its READY not seen yet.
+    Starting = 1,
+    /// Ready and running.
+    Running = 2,
+    /// It died and is being started again.
+    Restarting = 3,
+    /// Being stopped (SIGINT sent).
+    Stopping = 4,
+    /// It ended (see the exit code).
+    Stopped = 5,
+    /// It could not start, or died and cannot be restarted.
+    Failed = 6,
+}
+
+/// One process of the stack as the launcher sees it.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
+#[type_name("onav::ProcessEntry")]
+#[msg(name = "onav_msgs/msg/ProcessEntry", constants = ProcessState)]
+pub struct ProcessEntry {
+    /// The process's short name (`logger`, `view`, `loop`, `drive`, `ingest`, `sim`).
+    #[msg(string)]
+    pub name: [u8; PROCESS_NAME_LEN],
+    /// A [`ProcessState`] code, one of `STATE_*`.
+    pub state: u32,
+    /// Its pid (0 when not running).
+    pub pid: u32,
+    /// Times it was restarted.
+    pub restarts: u32,
+    /// Exit code of its last end (-1: none yet, or ended by a signal).
+    pub exit_code: i32,
+    /// CLOCK_MONOTONIC when it entered its state, ns.
+    pub since_ns: u64,
+}
+
+impl ProcessEntry {
+    /// An unused entry.
+    pub const EMPTY: ProcessEntry = ProcessEntry {
+        name: [0; PROCESS_NAME_LEN],
+        state: ProcessState::Waiting as u32,
+        pid: 0,
+        restarts: 0,
+        exit_code: -1,
+        since_ns: 0,
+    };
+
+    /// The process's name.
+    pub fn name(&self) -> &str {
+        read_fixed(&self.name)
+    }
+
+    /// Sets the name (truncated to [`PROCESS_NAME_LEN`] bytes).
+    pub fn set_name(&mut self, name: &str) {
+        onav_msg::text::store(&mut self.name, name);
+    }
+
+    /// The state, if the code is valid.
+    pub fn process_state(&self) -> Result<ProcessState, UnknownCode> {
+        ProcessState::try_from(self.state)
+    }
+}
+
+impl Default for ProcessEntry {
+    fn default() -> Self {
+        ProcessEntry::EMPTY
+    }
+}
+
+/// The stack's processes as the launcher sees them: published by `onav run` on change and
+/// every second, read by `onav top`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Message)]
+#[type_name("onav::ProcessHealth")]
+#[msg(name = "onav_msgs/msg/ProcessHealth")]
+pub struct ProcessHealth {
+    /// Publisher sequence number (no gaps).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC at publish, ns.
+    pub stamp_ns: u64,
+    /// The launcher's own pid.
+    pub launcher_pid: u32,
+    /// How many entries of `processes` are in use (the length of `processes` in CDR).
+    pub process_count: u32,
+    /// The processes, in start order.
+    #[msg(sequence(len = process_count))]
+    pub processes: [ProcessEntry; MAX_PROCESSES],
+}
+
+impl ProcessHealth {
+    /// No process.
+    pub const EMPTY: ProcessHealth = ProcessHealth {
+        seq: 0,
+        stamp_ns: 0,
+        launcher_pid: 0,
+        process_count: 0,
+        processes: [ProcessEntry::EMPTY; MAX_PROCESSES],
+    };
+
+    /// The entries in use.
+    pub fn processes(&self) -> &[ProcessEntry] {
+        &self.processes[..(self.process_count as usize).min(MAX_PROCESSES)]
+    }
+}
+
+impl Default for ProcessHealth {
+    fn default() -> Self {
+        ProcessHealth::EMPTY
     }
 }
 

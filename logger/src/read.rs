@@ -30,10 +30,12 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use onav_bus::{DriveCommand, MocapFrame, NavState, TickTiming, TrialEvent};
+use onav_bus::{DriveCommand, MocapFrame, NavState, SentCommand, TickTiming, TrialEvent};
 
 use crate::meta::{AttachedFile, TrialMeta, TrialStart};
-use crate::schema::{Channel, DecodeError, Logged, LoggedMessage, Sample, Transform, Twist};
+use crate::schema::{
+    Channel, DecodeError, GoalPose, Logged, LoggedMessage, Sample, Transform, Twist,
+};
 
 /// The longest record a reader takes in, bytes: far above the largest chunk the writer makes
 /// (16 MiB), and what bounds the memory a damaged length field can ask for.
@@ -46,21 +48,15 @@ const READ_BUFFER: usize = 256 * 1024;
 
 /// Which channels a [`TrialReader`] decodes; the others are counted, not decoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Select([bool; 7]);
+pub struct Select([bool; Channel::COUNT]);
 
 impl Select {
     /// No channel decoded (counting only).
-    pub const NONE: Select = Select([false; 7]);
+    pub const NONE: Select = Select([false; Channel::COUNT]);
     /// Every channel, `/cmd_vel` and `/tf` included.
-    pub const ALL: Select = Select([true; 7]);
-    /// The five bus payload channels (what a copy needs: `/tf` and `/cmd_vel` derive from them).
-    pub const PAYLOADS: Select = Select::of(&[
-        Channel::MocapFrames,
-        Channel::RobotCmd,
-        Channel::ControlState,
-        Channel::ControlTiming,
-        Channel::TrialEvents,
-    ]);
+    pub const ALL: Select = Select([true; Channel::COUNT]);
+    /// The bus payload channels (what a copy needs: `/tf` and `/cmd_vel` derive from them).
+    pub const PAYLOADS: Select = Select::of(&Channel::PAYLOADS);
     /// Mocap frames only (play).
     pub const FRAMES: Select = Select::of(&[Channel::MocapFrames]);
     /// What resim needs: frames, commands, states.
@@ -72,7 +68,7 @@ impl Select {
 
     /// These channels.
     pub const fn of(channels: &[Channel]) -> Select {
-        let mut set = [false; 7];
+        let mut set = [false; Channel::COUNT];
         let mut i = 0;
         while i < channels.len() {
             set[channels[i] as usize] = true;
@@ -131,7 +127,8 @@ pub struct ReadMessage {
     pub channel: Channel,
     /// MCAP sequence (the payload seq, truncated to u32).
     pub sequence: u32,
-    /// MCAP log time (the publish stamp, CLOCK_MONOTONIC ns).
+    /// MCAP log time: the payload's publish stamp in Unix ns (CLOCK_MONOTONIC ns in files
+    /// written before the logger moved log times to the wall clock: [`TrialHead::log_time_is_unix`]).
     pub log_time: u64,
     /// MCAP publish time (the same).
     pub publish_time: u64,
@@ -142,9 +139,10 @@ pub struct ReadMessage {
 /// How much of a file a reader got out, and why it stopped.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Recovery {
-    /// Messages read per channel ([`Channel::index`]), decoded or not selected; not the
-    /// undecodable ones.
-    pub counts: [u64; 7],
+    /// Messages read per channel ([`Channel::index`]), decoded or not selected (a chunk of
+    /// channels none of which is selected is counted from its message indexes, unopened); not
+    /// the undecodable ones.
+    pub counts: [u64; Channel::COUNT],
     /// Messages on topics that are not onav channels (skipped).
     pub foreign: u64,
     /// Messages that failed to decode (skipped).
@@ -183,7 +181,7 @@ impl std::fmt::Display for Recovery {
 }
 
 /// Per-channel counts as `(topic, n)` pairs, channels with messages only.
-pub fn channel_counts(counts: &[u64; 7]) -> Vec<(&'static str, u64)> {
+pub fn channel_counts(counts: &[u64; Channel::COUNT]) -> Vec<(&'static str, u64)> {
     Channel::ALL
         .iter()
         .map(|c| (c.topic(), counts[c.index()]))
@@ -358,17 +356,8 @@ impl Seen {
         }
     }
 
-    /// One record; a message of a selected channel comes out in `out`, decoded (or as its
-    /// decode error).
-    fn message(
-        &mut self,
-        opcode: u8,
-        data: &[u8],
-        out: &mut Option<Result<ReadMessage, ReadError>>,
-    ) -> Result<(), String> {
-        let Some(m) = self.select(opcode, data)? else {
-            return Ok(());
-        };
+    /// A message of a selected channel, decoded into `out` (or its decode error).
+    fn message(&mut self, m: &Selected<'_>, out: &mut Option<Result<ReadMessage, ReadError>>) {
         let decoded = LoggedMessage::decode(m.channel, m.data).map(|message| ReadMessage {
             channel: m.channel,
             sequence: m.header.sequence,
@@ -376,33 +365,26 @@ impl Seen {
             publish_time: m.header.publish_time,
             message,
         });
-        *out = Some(self.decoded(&m, decoded));
-        Ok(())
+        *out = Some(self.decoded(m, decoded));
     }
 
-    /// One record; a bus payload of a selected channel comes out in `out`, decoded straight
-    /// into a [`Sample`] (a frame is 3 KB: no detour through [`ReadMessage`]); one that does
-    /// not decode is counted undecodable and skipped, `/tf` and `/cmd_vel` are counted and
-    /// skipped.
-    fn sample(&mut self, opcode: u8, data: &[u8], out: &mut Option<Sample>) -> Result<(), String> {
-        let Some(m) = self.select(opcode, data)? else {
-            return Ok(());
-        };
+    /// A bus payload of a selected channel, decoded straight into a [`Sample`] in `out` (a
+    /// frame is 3 KB: no detour through [`ReadMessage`]); one that does not decode is counted
+    /// undecodable and skipped, `/tf` and `/cmd_vel` are counted and skipped.
+    fn sample(&mut self, m: &Selected<'_>, out: &mut Option<Sample>) {
         match m.channel {
-            Channel::MocapFrames => {
-                self.put(&m, MocapFrame::decode_cdr(m.data), Sample::Mocap, out)
-            }
-            Channel::RobotCmd => self.put(&m, DriveCommand::decode_cdr(m.data), Sample::Cmd, out),
-            Channel::ControlState => self.put(&m, NavState::decode_cdr(m.data), Sample::State, out),
+            Channel::MocapFrames => self.put(m, MocapFrame::decode_cdr(m.data), Sample::Mocap, out),
+            Channel::RobotCmd => self.put(m, DriveCommand::decode_cdr(m.data), Sample::Cmd, out),
+            Channel::ControlState => self.put(m, NavState::decode_cdr(m.data), Sample::State, out),
             Channel::ControlTiming => {
-                self.put(&m, TickTiming::decode_cdr(m.data), Sample::Timing, out)
+                self.put(m, TickTiming::decode_cdr(m.data), Sample::Timing, out)
             }
-            Channel::TrialEvents => {
-                self.put(&m, TrialEvent::decode_cdr(m.data), Sample::Event, out)
+            Channel::TrialEvents => self.put(m, TrialEvent::decode_cdr(m.data), Sample::Event, out),
+            Channel::RobotSent => self.put(m, SentCommand::decode_cdr(m.data), Sample::Sent, out),
+            Channel::CmdVel | Channel::Tf | Channel::Goal => {
+                self.recovery.counts[m.channel.index()] += 1
             }
-            Channel::CmdVel | Channel::Tf => self.recovery.counts[m.channel.index()] += 1,
         }
-        Ok(())
     }
 
     /// Puts a decoded payload in `out` as a [`Sample`], counted, or counts it undecodable.
@@ -430,9 +412,199 @@ impl Seen {
 /// [module docs](self)). A message that fails to decode comes out as an error and the stream
 /// goes on; a file that breaks off ends the stream, and [`TrialReader::recovery`] says why.
 pub struct TrialReader<R: Read> {
-    pump: Pump<R>,
+    /// The file's records (None while another thread reads ahead: [`TrialReader::read_ahead`]).
+    pump: Option<Pump<R>>,
     seen: Seen,
+    chunks: Chunks,
     done: bool,
+    ahead: Option<Ahead>,
+}
+
+/// Selected messages handed over by the read-ahead thread in one go: their channels, headers
+/// and CDR data, copied out of their chunks.
+#[derive(Default)]
+struct Batch {
+    data: Vec<u8>,
+    messages: Vec<(
+        Channel,
+        mcap::records::MessageHeader,
+        std::ops::Range<usize>,
+    )>,
+}
+
+/// Messages per [`Batch`].
+const BATCH_MESSAGES: usize = 256;
+/// Batches the read-ahead thread may be ahead by.
+const BATCHES_AHEAD: usize = 4;
+
+impl Batch {
+    /// An empty batch with room for a batch of frames.
+    fn with_room() -> Batch {
+        Batch {
+            data: Vec::with_capacity(BATCH_MESSAGES * 512),
+            messages: Vec::with_capacity(BATCH_MESSAGES),
+        }
+    }
+
+    fn push(&mut self, m: &Selected<'_>) {
+        let at = self.data.len();
+        self.data.extend_from_slice(m.data);
+        self.messages
+            .push((m.channel, m.header, at..self.data.len()));
+    }
+
+    fn clear(&mut self) {
+        self.data.clear();
+        self.messages.clear();
+    }
+}
+
+/// What the read-ahead thread sends.
+enum AheadItem {
+    Batch(Batch),
+    /// The stream ended: the thread's own bookkeeping (what it counted unselected, the
+    /// metadata, why it stopped) and its chunks skipped and opened.
+    Done(Box<(Seen, u64, u64)>),
+}
+
+/// The main thread's end of a read-ahead.
+struct Ahead {
+    rx: crossbeam_channel::Receiver<AheadItem>,
+    /// Batches read out, handed back for reuse.
+    back: crossbeam_channel::Sender<Batch>,
+    batch: Batch,
+    at: usize,
+}
+
+/// Chunks as the outer pump hands them over, whole and unopened: each waits until its message
+/// indexes (which follow it) tell which channels it holds; one that holds none of the selected
+/// channels is counted from its indexes and never decompressed, any other is opened and its
+/// records read from an inner pump over its bytes.
+#[derive(Default)]
+struct Chunks {
+    /// The waiting chunk record (opcode, length, body), if `waiting`.
+    bytes: Vec<u8>,
+    waiting: bool,
+    /// Its message indexes so far: messages per channel, and whether any names a channel
+    /// that is selected or not an onav channel.
+    counts: [u64; Channel::COUNT],
+    indexed: bool,
+    wanted: bool,
+    /// The reader of opened chunks: one for the whole file (its decompressors are reused),
+    /// fed one chunk record at a time; `open` while it holds a chunk not yet read out.
+    inner: Option<LinearReader>,
+    open: bool,
+    /// How much of `bytes` the inner reader has taken.
+    fed: usize,
+    /// What the outer pump gave after the waiting chunk, kept while the chunk is read.
+    stash: Option<Stashed>,
+    stash_bytes: Vec<u8>,
+    /// Chunks skipped unopened, and opened.
+    skipped: u64,
+    opened: u64,
+}
+
+/// An outer record (or the outer stream's end) put aside while an opened chunk is read.
+enum Stashed {
+    /// A record: its opcode (its body is in [`Chunks::stash_bytes`]).
+    Record(u8),
+    /// The end of the outer stream: clean (None) or the error that ended it.
+    End(Option<String>),
+}
+
+impl Chunks {
+    /// Keeps a chunk record's body as the waiting chunk.
+    fn wait(&mut self, body: &[u8]) {
+        self.bytes.clear();
+        self.bytes.push(op::CHUNK);
+        self.bytes
+            .extend_from_slice(&(body.len() as u64).to_le_bytes());
+        self.bytes.extend_from_slice(body);
+        self.waiting = true;
+        self.counts = [0; Channel::COUNT];
+        self.indexed = false;
+        self.wanted = false;
+    }
+
+    /// Notes one message index of the waiting chunk.
+    fn index(&mut self, seen: &Seen, body: &[u8]) -> Result<(), String> {
+        if let Record::MessageIndex(index) =
+            mcap::parse_record(op::MESSAGE_INDEX, body).map_err(|e| e.to_string())?
+        {
+            self.indexed = true;
+            match seen
+                .channels
+                .get(usize::from(index.channel_id))
+                .copied()
+                .flatten()
+            {
+                Some(channel) if !seen.select.wants(channel) => {
+                    self.counts[channel.index()] += index.records.len() as u64;
+                }
+                _ => self.wanted = true,
+            }
+        }
+        Ok(())
+    }
+
+    /// Decides the waiting chunk (its indexes are all in, or the stream ended after it):
+    /// opens it (true) or counts it unopened (false). `force` opens it whatever its indexes
+    /// say (the stream ended: some may be missing).
+    fn decide(&mut self, seen: &mut Seen, force: bool) -> bool {
+        self.waiting = false;
+        if force || !self.indexed || self.wanted {
+            self.opened += 1;
+            self.open = true;
+            self.fed = 0;
+            true
+        } else {
+            self.skipped += 1;
+            for (total, n) in seen.recovery.counts.iter_mut().zip(self.counts) {
+                *total += n;
+            }
+            false
+        }
+    }
+
+    /// Puts an outer record aside until the opened chunk is read.
+    fn stash(&mut self, opcode: u8, body: &[u8]) {
+        self.stash_bytes.clear();
+        self.stash_bytes.extend_from_slice(body);
+        self.stash = Some(Stashed::Record(opcode));
+    }
+
+    /// Hands the next record of the opened chunk to `take`; None once the chunk is read out
+    /// (the inner reader then waits, between records, for the next chunk).
+    fn next_record<T>(&mut self, take: impl FnOnce(u8, &[u8]) -> T) -> Option<Result<T, String>> {
+        let reader = self.inner.get_or_insert_with(|| {
+            LinearReader::new_with_options(
+                LinearReaderOptions::default()
+                    .with_skip_start_magic(true)
+                    .with_skip_end_magic(true)
+                    .with_prevalidate_chunk_crcs(true)
+                    .with_record_length_limit(RECORD_LENGTH_LIMIT),
+            )
+        });
+        loop {
+            match reader.next_event()? {
+                Err(e) => return Some(Err(e.to_string())),
+                Ok(LinearReadEvent::Record { opcode, data }) => {
+                    return Some(Ok(take(opcode, data)))
+                }
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let left = &self.bytes[self.fed..];
+                    if left.is_empty() {
+                        self.open = false;
+                        return None;
+                    }
+                    let n = need.min(left.len());
+                    reader.insert(n).copy_from_slice(&left[..n]);
+                    reader.notify_read(n);
+                    self.fed += n;
+                }
+            }
+        }
+    }
 }
 
 impl TrialReader<BufReader<File>> {
@@ -453,12 +625,14 @@ impl<R: Read> TrialReader<R> {
     /// Streams from any byte source.
     pub fn new(source: R, select: Select) -> Self {
         TrialReader {
-            // A chunk is decompressed whole and its CRC checked before its first message comes
-            // out: a chunk cut short yields nothing, never a part.
-            pump: Pump::new(
+            // Chunks come out of the file whole and unopened (a chunk cut short never comes
+            // out); an opened one is decompressed whole and its CRC checked before its first
+            // message comes out, so a chunk yields all its messages or none.
+            pump: Some(Pump::new(
                 source,
-                LinearReaderOptions::default().with_prevalidate_chunk_crcs(true),
-            ),
+                LinearReaderOptions::default().with_emit_chunks(true),
+            )),
+            chunks: Chunks::default(),
             seen: Seen {
                 select,
                 channels: Vec::new(),
@@ -467,6 +641,7 @@ impl<R: Read> TrialReader<R> {
                 kept: Kept::default(),
             },
             done: false,
+            ahead: None,
         }
     }
 
@@ -494,37 +669,235 @@ impl<R: Read> TrialReader<R> {
     }
 }
 
+impl<R: Read + Send + 'static> TrialReader<R> {
+    /// The same stream, read ahead by a thread of its own: it reads the file, opens (and
+    /// decompresses) the chunks that hold selected channels and hands their selected messages
+    /// over in batches, while this thread decodes them and the caller uses them (resim runs
+    /// its ticks meanwhile). The messages, their order, the counts and the end are the same
+    /// as reading in this thread; the metadata and attachments are known once the stream has
+    /// ended.
+    pub fn read_ahead(mut self) -> Self {
+        let Some(pump) = self.pump.take() else {
+            return self;
+        };
+        let mut worker = TrialReader {
+            pump: Some(pump),
+            seen: Seen {
+                select: self.seen.select,
+                channels: Vec::new(),
+                recovery: Recovery::default(),
+                records: 0,
+                kept: Kept::default(),
+            },
+            chunks: Chunks::default(),
+            done: self.done,
+            ahead: None,
+        };
+        let (tx, rx) = crossbeam_channel::bounded(BATCHES_AHEAD);
+        let (back, returned) = crossbeam_channel::bounded::<Batch>(BATCHES_AHEAD + 2);
+        let spawned = std::thread::Builder::new()
+            .name("onav-read-ahead".to_owned())
+            .spawn(move || loop {
+                let mut batch = returned.try_recv().unwrap_or_else(|_| Batch::with_room());
+                let full = worker.step(|_, m, out: &mut Option<()>| {
+                    batch.push(m);
+                    if batch.messages.len() >= BATCH_MESSAGES {
+                        *out = Some(());
+                    }
+                });
+                // The reader gone (dropped early): stop.
+                if !batch.messages.is_empty() && tx.send(AheadItem::Batch(batch)).is_err() {
+                    return;
+                }
+                if full.is_none() {
+                    let (skipped, opened) = worker.chunks_skipped_opened();
+                    let _ = tx.send(AheadItem::Done(Box::new((worker.seen, skipped, opened))));
+                    return;
+                }
+            });
+        match spawned {
+            Ok(_) => {
+                self.ahead = Some(Ahead {
+                    rx,
+                    back,
+                    batch: Batch::default(),
+                    at: 0,
+                });
+            }
+            // No thread to be had: this one reads, as without read-ahead. (The pump went into
+            // the closure that was not run; the stream ends with that said.)
+            Err(e) => self.end(Some(format!("cannot start the read-ahead thread: {e}"))),
+        }
+        self
+    }
+}
+
 impl<R: Read> TrialReader<R> {
-    /// Reads records until `take` puts something in its slot; None at the end of the stream.
-    /// (A slot, not a return value: a frame is 3 KB, and moving it up through the layers of
-    /// options and results for every record would copy it for every record.)
+    /// Chunks skipped unopened (none of their channels selected) and chunks opened, so far.
+    pub fn chunks_skipped_opened(&self) -> (u64, u64) {
+        (self.chunks.skipped, self.chunks.opened)
+    }
+
+    /// Reads records until `decode` puts something in its slot (it is handed each message of
+    /// a selected channel); None at the end of the stream. (A slot, not a return value: a
+    /// frame is 3 KB, and moving it up through the layers of options and results for every
+    /// record would copy it for every record.)
     fn step<T>(
         &mut self,
-        take: impl Fn(&mut Seen, u8, &[u8], &mut Option<T>) -> Result<(), String>,
+        mut decode: impl FnMut(&mut Seen, &Selected<'_>, &mut Option<T>),
     ) -> Option<T> {
         let mut out = None;
+        if self.ahead.is_some() {
+            return self.step_ahead(decode);
+        }
+        let mut take = |seen: &mut Seen, opcode: u8, data: &[u8], out: &mut Option<T>| {
+            if let Some(m) = seen.select(opcode, data)? {
+                decode(seen, &m, out);
+            }
+            Ok::<(), String>(())
+        };
         while !self.done {
-            let seen = &mut self.seen;
-            match self
-                .pump
-                .next_record(|opcode, data| take(seen, opcode, data, &mut out))
-            {
-                None => {
-                    self.done = true;
-                    self.seen.recovery.complete = self.seen.recovery.error.is_none();
+            let TrialReader {
+                pump, seen, chunks, ..
+            } = self;
+            let Some(pump) = pump.as_mut() else {
+                self.done = true;
+                break;
+            };
+            // The records of an opened chunk first.
+            if chunks.open {
+                match chunks.next_record(|opcode, data| take(seen, opcode, data, &mut out)) {
+                    None => {}
+                    Some(Err(e)) | Some(Ok(Err(e))) => self.end(Some(e)),
+                    Some(Ok(Ok(()))) => {}
                 }
-                Some(Err(e)) | Some(Ok(Err(e))) => {
-                    self.done = true;
-                    self.seen.recovery.error = Some(e);
+                if out.is_some() {
+                    return out;
                 }
-                Some(Ok(Ok(()))) => {
-                    if out.is_some() {
-                        return out;
+                continue;
+            }
+            // Then what the outer stream gave after that chunk.
+            if let Some(stashed) = chunks.stash.take() {
+                match stashed {
+                    Stashed::End(error) => self.end(error),
+                    Stashed::Record(op::CHUNK) => {
+                        let body = std::mem::take(&mut chunks.stash_bytes);
+                        chunks.wait(&body);
+                        chunks.stash_bytes = body;
+                    }
+                    Stashed::Record(opcode) => {
+                        let body = std::mem::take(&mut chunks.stash_bytes);
+                        if let Err(e) = take(seen, opcode, &body, &mut out) {
+                            self.end(Some(e));
+                        }
+                        self.chunks.stash_bytes = body;
                     }
                 }
+                if out.is_some() {
+                    return out;
+                }
+                continue;
+            }
+            // Then the next outer record.
+            let next = pump.next_record(|opcode, data| match opcode {
+                op::MESSAGE_INDEX if chunks.waiting => chunks.index(seen, data),
+                op::MESSAGE_INDEX => Ok(()),
+                _ => {
+                    if chunks.waiting && chunks.decide(seen, false) {
+                        chunks.stash(opcode, data);
+                        Ok(())
+                    } else if opcode == op::CHUNK {
+                        chunks.wait(data);
+                        Ok(())
+                    } else {
+                        take(seen, opcode, data, &mut out)
+                    }
+                }
+            });
+            match next {
+                Some(Ok(Ok(()))) => {}
+                Some(Ok(Err(e))) => self.end(Some(e)),
+                // The stream ended (cleanly or not) after a chunk whose indexes may be cut
+                // off: the chunk is whole, so it is opened, and the end comes after it.
+                None | Some(Err(_)) if chunks.waiting => {
+                    let error = match next {
+                        Some(Err(e)) => Some(e),
+                        _ => None,
+                    };
+                    chunks.decide(seen, true);
+                    chunks.stash = Some(Stashed::End(error));
+                }
+                None => self.end(None),
+                Some(Err(e)) => self.end(Some(e)),
+            }
+            if out.is_some() {
+                return out;
             }
         }
         None
+    }
+
+    /// [`TrialReader::step`] on the messages the read-ahead thread hands over.
+    fn step_ahead<T>(
+        &mut self,
+        mut decode: impl FnMut(&mut Seen, &Selected<'_>, &mut Option<T>),
+    ) -> Option<T> {
+        let mut out = None;
+        while !self.done {
+            let TrialReader { seen, ahead, .. } = self;
+            let Some(ahead) = ahead.as_mut() else {
+                break;
+            };
+            if let Some((channel, header, range)) = ahead.batch.messages.get(ahead.at) {
+                let m = Selected {
+                    channel: *channel,
+                    header: *header,
+                    data: &ahead.batch.data[range.clone()],
+                };
+                ahead.at += 1;
+                decode(seen, &m, &mut out);
+                if out.is_some() {
+                    return out;
+                }
+                continue;
+            }
+            let mut used = std::mem::take(&mut ahead.batch);
+            used.clear();
+            let _ = ahead.back.try_send(used);
+            match ahead.rx.recv() {
+                Ok(AheadItem::Batch(batch)) => {
+                    ahead.batch = batch;
+                    ahead.at = 0;
+                }
+                Ok(AheadItem::Done(done)) => {
+                    let (theirs, skipped, opened) = *done;
+                    let ours = &mut self.seen;
+                    for (n, m) in ours.recovery.counts.iter_mut().zip(theirs.recovery.counts) {
+                        *n += m;
+                    }
+                    ours.recovery.foreign += theirs.recovery.foreign;
+                    ours.recovery.undecodable += theirs.recovery.undecodable;
+                    ours.recovery.complete = theirs.recovery.complete;
+                    ours.recovery.error = theirs.recovery.error;
+                    ours.records = theirs.records;
+                    ours.kept = theirs.kept;
+                    self.chunks.skipped = skipped;
+                    self.chunks.opened = opened;
+                    self.done = true;
+                }
+                Err(_) => self.end(Some("the read-ahead thread stopped".to_owned())),
+            }
+        }
+        None
+    }
+
+    /// The stream ends: cleanly (complete unless an error was noted) or with `error`.
+    fn end(&mut self, error: Option<String>) {
+        self.done = true;
+        match error {
+            Some(e) => self.seen.recovery.error = Some(e),
+            None => self.seen.recovery.complete = self.seen.recovery.error.is_none(),
+        }
     }
 }
 
@@ -637,7 +1010,17 @@ impl TrialHead {
         Some(TrialStart {
             unix_ns: ns("start_unix_ns")?,
             monotonic_ns: ns("start_monotonic_ns")?,
+            gap_ns: ns("clock_offset_gap_ns").unwrap_or(0),
         })
+    }
+
+    /// Whether the file's log and publish times are Unix ns (`log_time = unix` in the `onav`
+    /// metadata); files from before that are CLOCK_MONOTONIC ns. Replay never needs to know:
+    /// it times everything by the payloads' own (monotonic) stamps.
+    pub fn log_time_is_unix(&self) -> bool {
+        self.onav()
+            .and_then(|m| m.get("log_time"))
+            .is_some_and(|v| v == "unix")
     }
 
     /// The trial as it was described to the writer, for a copy of it: name (else
@@ -674,12 +1057,16 @@ pub struct Trial {
     pub timings: Vec<TickTiming>,
     /// `/onav/trial/events`.
     pub events: Vec<TrialEvent>,
+    /// `/onav/robot/sent`.
+    pub sent: Vec<SentCommand>,
     /// `/cmd_vel`.
     pub cmd_vel: Vec<Twist>,
     /// `/tf`, one list of transforms per message.
     pub tf: Vec<Vec<Transform>>,
+    /// `/onav/control/goal`.
+    pub goals: Vec<GoalPose>,
     /// Messages per channel ([`Channel::index`]).
-    pub counts: [u64; 7],
+    pub counts: [u64; Channel::COUNT],
     /// Metadata records by name (`onav`, `parameters`, `onav_counts`).
     pub metadata: Metadata,
     /// Attachments (the configuration).
@@ -716,8 +1103,10 @@ pub fn read_trial(path: &Path) -> Result<Trial, ReadError> {
             Ok(LoggedMessage::State(m)) => trial.states.push(m),
             Ok(LoggedMessage::Timing(m)) => trial.timings.push(m),
             Ok(LoggedMessage::Event(m)) => trial.events.push(m),
+            Ok(LoggedMessage::Sent(m)) => trial.sent.push(m),
             Ok(LoggedMessage::CmdVel(m)) => trial.cmd_vel.push(m),
             Ok(LoggedMessage::Tf(m)) => trial.tf.push(m),
+            Ok(LoggedMessage::Goal(m)) => trial.goals.push(m),
             Err(e) => tracing::warn!("{}: {e}", path.display()),
         }
     }
@@ -740,7 +1129,9 @@ pub fn read_trial(path: &Path) -> Result<Trial, ReadError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::schema::tests::{sample_cmd, sample_frame, sample_state, sample_timing};
+    use crate::schema::tests::{
+        sample_cmd, sample_frame, sample_sent, sample_state, sample_timing,
+    };
     use crate::{TrialWriter, WriterOptions};
 
     /// A finished trial of `n` ticks of every payload, in 4 KiB chunks, with a config attached.
@@ -758,6 +1149,7 @@ mod tests {
             w.write(&sample_cmd(seq)).unwrap();
             w.write(&sample_state(seq)).unwrap();
             w.write(&sample_timing(seq)).unwrap();
+            w.write(&sample_sent(seq)).unwrap();
         }
         w.finish().unwrap().path
     }
@@ -807,15 +1199,56 @@ mod tests {
         let recovery = reader.recovery();
         assert!(recovery.complete);
         assert_eq!(recovery.counts[Channel::Tf.index()], 50);
+        assert_eq!(recovery.counts[Channel::CmdVel.index()], 50);
         assert_eq!(recovery.counts[Channel::ControlTiming.index()], 50);
-        assert_eq!(recovery.messages(), 300);
+        assert_eq!(recovery.messages(), 350);
         assert_eq!(reader.metadata()["onav_counts"]["/tf.written"], "50");
+        // The derived channels' chunks were counted from their indexes, never opened.
+        let (skipped, opened) = reader.chunks_skipped_opened();
+        assert!(
+            skipped > 0 && opened > 0,
+            "{skipped} skipped, {opened} opened"
+        );
+        let mut all = TrialReader::open(&path, Select::ALL).unwrap();
+        assert_eq!(all.by_ref().count(), 350);
+        assert_eq!(all.chunks_skipped_opened(), (0, skipped + opened));
+        assert_eq!(all.recovery().counts, recovery.counts);
         // Samples: the payloads, in file order.
         let mut reader =
             TrialReader::open(&path, Select::NONE.with(Channel::ControlState)).unwrap();
         let states: Vec<Sample> = reader.samples().collect();
         assert_eq!(states[7], Sample::State(sample_state(7)));
         assert_eq!(states.len(), 50);
+    }
+
+    #[test]
+    fn reading_ahead_gives_the_same_stream_counts_and_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = finished_trial(dir.path(), 300);
+        let full = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &full[..full.len() * 2 / 3]).unwrap();
+        for file in [&path, &cut] {
+            for select in [Select::RESIM, Select::ALL, Select::NONE.with(Channel::Tf)] {
+                let mut here = TrialReader::open(file, select).unwrap();
+                let mut ahead = TrialReader::open(file, select).unwrap().read_ahead();
+                let a: Vec<Sample> = here.samples().collect();
+                let b: Vec<Sample> = ahead.samples().collect();
+                assert_eq!(a, b);
+                assert_eq!(here.recovery(), ahead.recovery());
+                assert_eq!(here.metadata(), ahead.metadata());
+                assert_eq!(here.chunks_skipped_opened(), ahead.chunks_skipped_opened());
+                let mut here = TrialReader::open(file, select).unwrap();
+                let ahead = TrialReader::open(file, select).unwrap().read_ahead();
+                let a: Vec<ReadMessage> = here.by_ref().map(Result::unwrap).collect();
+                let b: Vec<ReadMessage> = ahead.map(Result::unwrap).collect();
+                assert_eq!(a, b);
+            }
+        }
+        // Dropped before its end: the thread stops.
+        let mut ahead = TrialReader::open(&path, Select::ALL).unwrap().read_ahead();
+        assert!(ahead.next().is_some());
+        drop(ahead);
     }
 
     #[test]

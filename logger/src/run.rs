@@ -11,9 +11,12 @@
 //!
 //! Trials: the first file is created at start. A `TrialEvent` of kind Start keeps writing into
 //! a file that has not seen a Start yet, or else finishes the current file and opens a new
-//! one; a Stop is written and then finishes the file. Between a Stop and the next Start nothing
-//! is written (counted in [`RunReport::outside_trial`]). Events stamped before the logger
-//! started (a late subscriber's history) are written but change no trial.
+//! one. A Stop is written, and the file stays open for [`STOP_GRACE`] more (or until the next
+//! Start, or the logger's own stop), so what comes after the loop's stop is in it too: the
+//! actuator's keep-alives and its final zero (`onav/robot/sent`), the other processes' stop
+//! events. Then the file is finished. Between that and the next Start nothing is written
+//! (counted in [`RunReport::outside_trial`]). Events stamped before the logger started (a late
+//! subscriber's history) are written but change no trial.
 //!
 //! When `stop` becomes true (SIGINT/SIGTERM in the binary), the drain thread drains once more
 //! and closes the queue; the write thread writes what is queued, finishes the current file and
@@ -33,6 +36,11 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 pub use crate::options::DEFAULT_QUEUE_CAPACITY;
+
+/// How long a trial's file stays open after its Stop event: time for the actuator, stopped
+/// after the loop, to send and publish its final zero (the launcher stops the loop, then the
+/// drive, then the logger, which finishes the file at once).
+pub const STOP_GRACE: Duration = Duration::from_secs(2);
 
 /// What the logger process does.
 #[derive(Clone, Debug)]
@@ -72,8 +80,10 @@ impl LoggerConfig {
     }
 }
 
-/// Something the logger reports while running (the binary prints them).
+/// Something the logger reports while running (the binary prints them). A few per trial, so
+/// the summary's counts travel by value.
 #[derive(Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum LoggerEvent {
     /// Subscribers are open and the first file is created.
     Ready {
@@ -118,17 +128,18 @@ pub struct RunReport {
     /// Every trial file, finished or failed, in order.
     pub trials: Vec<TrialSummary>,
     /// Samples the drain thread could not queue (queue full), per channel ([`Channel::index`]).
-    pub queue_drops: [u64; 7],
+    pub queue_drops: [u64; Channel::COUNT],
     /// Samples received outside any trial (after a Stop, before the next Start), per channel.
-    pub outside_trial: [u64; 7],
+    pub outside_trial: [u64; Channel::COUNT],
     /// Seq gaps the bus subscribers counted (overflow before the logger took them), per channel.
-    pub bus_gaps: [u64; 7],
+    pub bus_gaps: [u64; Channel::COUNT],
 }
 
-/// The five subscribers.
+/// The subscribers, one per payload channel.
 struct Subscribers {
     mocap: Subscriber<onav_bus::MocapFrame>,
     cmd: Subscriber<onav_bus::DriveCommand>,
+    sent: Subscriber<onav_bus::SentCommand>,
     state: Subscriber<onav_bus::NavState>,
     timing: Subscriber<onav_bus::TickTiming>,
     events: Subscriber<onav_bus::TrialEvent>,
@@ -140,7 +151,7 @@ fn drain_one<T: Payload + Default>(
     sub: &mut Subscriber<T>,
     wrap: fn(T) -> Sample,
     tx: &Sender<Sample>,
-    queue_drops: &mut [u64; 7],
+    queue_drops: &mut [u64; Channel::COUNT],
 ) -> Result<(), BusError> {
     sub.take_notifications()?;
     let mut value = T::default();
@@ -158,25 +169,32 @@ impl Subscribers {
         Ok(Subscribers {
             mocap: bus.mocap_subscriber()?,
             cmd: bus.cmd_subscriber()?,
+            sent: bus.sent_subscriber()?,
             state: bus.state_subscriber()?,
             timing: bus.timing_subscriber()?,
             events: bus.events_subscriber()?,
         })
     }
 
-    fn drain(&mut self, tx: &Sender<Sample>, drops: &mut [u64; 7]) -> Result<(), BusError> {
+    fn drain(
+        &mut self,
+        tx: &Sender<Sample>,
+        drops: &mut [u64; Channel::COUNT],
+    ) -> Result<(), BusError> {
         drain_one(&mut self.mocap, Sample::Mocap, tx, drops)?;
         drain_one(&mut self.cmd, Sample::Cmd, tx, drops)?;
+        drain_one(&mut self.sent, Sample::Sent, tx, drops)?;
         drain_one(&mut self.state, Sample::State, tx, drops)?;
         drain_one(&mut self.timing, Sample::Timing, tx, drops)?;
         drain_one(&mut self.events, Sample::Event, tx, drops)?;
         Ok(())
     }
 
-    fn gaps(&self) -> [u64; 7] {
-        let mut g = [0; 7];
+    fn gaps(&self) -> [u64; Channel::COUNT] {
+        let mut g = [0; Channel::COUNT];
         g[Channel::MocapFrames.index()] = self.mocap.gaps();
         g[Channel::RobotCmd.index()] = self.cmd.gaps();
+        g[Channel::RobotSent.index()] = self.sent.gaps();
         g[Channel::ControlState.index()] = self.state.gaps();
         g[Channel::ControlTiming.index()] = self.timing.gaps();
         g[Channel::TrialEvents.index()] = self.events.gaps();
@@ -211,7 +229,7 @@ where
         }
     };
     let (tx, rx) = crossbeam_channel::bounded::<Sample>(config.queue_capacity.max(1));
-    let mut queue_drops = [0u64; 7];
+    let mut queue_drops = [0u64; Channel::COUNT];
 
     std::thread::scope(|scope| {
         let first_path = first.path().to_owned();
@@ -239,7 +257,7 @@ fn drain_loop(
     ws: &onav_bus::ipc::WaitSet<onav_bus::ipc::IpcService>,
     subs: &mut Subscribers,
     tx: &Sender<Sample>,
-    queue_drops: &mut [u64; 7],
+    queue_drops: &mut [u64; Channel::COUNT],
     stop: &AtomicBool,
     poll: Duration,
 ) -> Result<(), RunError> {
@@ -255,6 +273,8 @@ fn drain_loop(
                 ws.attach_notification(subs.mocap.listener())
                     .map_err(attach_failed)?,
                 ws.attach_notification(subs.cmd.listener())
+                    .map_err(attach_failed)?,
+                ws.attach_notification(subs.sent.listener())
                     .map_err(attach_failed)?,
                 ws.attach_notification(subs.state.listener())
                     .map_err(attach_failed)?,
@@ -280,9 +300,9 @@ fn write_thread(
     rx: Receiver<Sample>,
     start_ns: u64,
     emit: &(dyn Fn(LoggerEvent) + Sync),
-) -> (Vec<TrialSummary>, [u64; 7]) {
+) -> (Vec<TrialSummary>, [u64; Channel::COUNT]) {
     let mut trials = Vec::new();
-    let mut outside = [0u64; 7];
+    let mut outside = [0u64; Channel::COUNT];
     let mut current = Some(first);
     let mut started = false;
     let tick = Duration::from_millis(config.writer.flush_ms.clamp(1, 100));
@@ -315,6 +335,10 @@ fn write_thread(
         }
     };
 
+    // When the current trial's Stop was written (CLOCK_MONOTONIC ns), while its file stays
+    // open for the grace.
+    let mut stopping: Option<u64> = None;
+    let grace_ns = STOP_GRACE.as_nanos() as u64;
     loop {
         match rx.recv_timeout(tick) {
             Ok(sample) => {
@@ -324,11 +348,12 @@ fn write_thread(
                 };
                 match kind {
                     Some(TrialEventKind::Start) => {
-                        if started {
+                        if started || stopping.is_some() {
                             if let Some(w) = current.take() {
                                 finish(w, &mut trials);
                             }
                         }
+                        stopping = None;
                         if current.is_none() {
                             current = open();
                         }
@@ -338,10 +363,12 @@ fn write_thread(
                             None => outside[sample.channel().index()] += 1,
                         }
                     }
-                    Some(TrialEventKind::Stop) => match current.take() {
-                        Some(mut w) => {
-                            write(&mut w, &sample);
-                            finish(w, &mut trials);
+                    Some(TrialEventKind::Stop) => match current.as_mut() {
+                        Some(w) => {
+                            write(w, &sample);
+                            if stopping.is_none() {
+                                stopping = Some(onav_bus::monotonic_ns());
+                            }
                             started = false;
                         }
                         None => outside[sample.channel().index()] += 1,
@@ -355,8 +382,15 @@ fn write_thread(
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
+        let now = onav_bus::monotonic_ns();
+        if stopping.is_some_and(|at| now.saturating_sub(at) >= grace_ns) {
+            stopping = None;
+            if let Some(w) = current.take() {
+                finish(w, &mut trials);
+            }
+        }
         if let Some(w) = current.as_mut() {
-            if let Err(e) = w.maybe_flush(onav_bus::monotonic_ns()) {
+            if let Err(e) = w.maybe_flush(now) {
                 emit(LoggerEvent::WriteFailed(e));
             }
         }

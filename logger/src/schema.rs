@@ -8,8 +8,14 @@
 //! | `/onav/control/state` | `onav_msgs/msg/NavState` | [`NavState`] |
 //! | `/onav/control/timing` | `onav_msgs/msg/TickTiming` | [`TickTiming`] |
 //! | `/onav/trial/events` | `onav_msgs/msg/TrialEvent` | [`TrialEvent`] |
-//! | `/cmd_vel` | `geometry_msgs/msg/Twist` | [`DriveCommand`]: linear.x = v, angular.z = omega |
+//! | `/onav/robot/sent` | `onav_msgs/msg/SentCommand` | [`SentCommand`] |
+//! | `/cmd_vel` | `geometry_msgs/msg/Twist` | [`SentCommand`]: linear.x = v, angular.z = omega |
 //! | `/tf` | `tf2_msgs/msg/TFMessage` | [`MocapFrame`]: one transform per tracked body |
+//! | `/onav/control/goal` | `geometry_msgs/msg/PoseStamped` | [`NavState`]: the goal the law steered to (the Foxglove 3D panel) |
+//!
+//! [`CHANNELS`] is that table in code, the one place that says which topics exist, with which
+//! schema, from which payload, stamped with which of its fields, in which chunks
+//! ([`ChannelSpec`]): the writer, the readers and the live view all work from it.
 //!
 //! The `onav_msgs` types are the bus payloads themselves: each payload's
 //! `#[derive(onav_msg::Message)]` (in `onav_bus`) is its one description, so its schema text
@@ -38,7 +44,8 @@
 //! ```
 
 use onav_bus::{
-    Body, DriveCommand, MocapFrame, NavState, Payload, TickTiming, TrialEvent, BODY_NAME_LEN,
+    Body, DriveCommand, MocapFrame, NavState, Payload, SentCommand, TickTiming, TrialEvent,
+    BODY_NAME_LEN,
 };
 use onav_msg::cdr::{Block, CdrReader, CdrWriter, BLOCK_LEN, PREFIX_LEN};
 use onav_msg::text::text_len;
@@ -110,12 +117,42 @@ pub const TF_MESSAGE_SCHEMA: &str = concat!(
     "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
 );
 
+/// `geometry_msgs/msg/PoseStamped` with its dependencies (ROS's own text).
+pub const POSE_STAMPED_SCHEMA: &str = concat!(
+    "# A Pose with reference coordinate frame and timestamp\n\n",
+    "std_msgs/Header header\n",
+    "Pose pose\n",
+    sep!(),
+    "MSG: std_msgs/Header\n",
+    "# Standard metadata for higher-level stamped data types.\n\n",
+    "builtin_interfaces/Time stamp\n",
+    "string frame_id\n",
+    sep!(),
+    "MSG: builtin_interfaces/Time\n",
+    "# Time indicates a specific point in time, relative to a clock's 0 point.\n\n",
+    "int32 sec\n",
+    "uint32 nanosec\n",
+    sep!(),
+    "MSG: geometry_msgs/Pose\n",
+    "# A representation of pose in free space, composed of position and orientation.\n\n",
+    "Point position\n",
+    "Quaternion orientation\n",
+    sep!(),
+    "MSG: geometry_msgs/Point\n",
+    "# This contains the position of a point in free space\n",
+    "float64 x\nfloat64 y\nfloat64 z\n",
+    sep!(),
+    "MSG: geometry_msgs/Quaternion\n",
+    "# This represents an orientation in free space in quaternion form.\n\n",
+    "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+);
+
 /// One logged channel of an onav MCAP file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Channel {
     /// `/onav/mocap/frames`: [`MocapFrame`].
     MocapFrames,
-    /// `/onav/robot/cmd`: [`DriveCommand`].
+    /// `/onav/robot/cmd`: [`DriveCommand`], the loop's intent.
     RobotCmd,
     /// `/onav/control/state`: [`NavState`].
     ControlState,
@@ -123,40 +160,173 @@ pub enum Channel {
     ControlTiming,
     /// `/onav/trial/events`: [`TrialEvent`].
     TrialEvents,
-    /// `/cmd_vel`: `geometry_msgs/msg/Twist` from each [`DriveCommand`].
+    /// `/onav/robot/sent`: [`SentCommand`], what the actuator sent the robot.
+    RobotSent,
+    /// `/cmd_vel`: `geometry_msgs/msg/Twist` from each [`SentCommand`].
     CmdVel,
     /// `/tf`: `tf2_msgs/msg/TFMessage` from each [`MocapFrame`].
     Tf,
+    /// `/onav/control/goal`: `geometry_msgs/msg/PoseStamped` from each [`NavState`] (its goal).
+    Goal,
 }
 
+/// Which chunks a channel's messages go in: the bus payloads together, the channels derived
+/// for ROS tools (`/tf`, `/cmd_vel`, `/onav/control/goal`) in chunks of their own, so a reader that needs only
+/// payloads (resim, play, recover) never decompresses them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ChunkGroup {
+    /// The bus payloads, recorded as they travelled.
+    Payloads,
+    /// Derived from a payload for ROS tools (Foxglove's 3D panel, plots of `/cmd_vel`).
+    Derived,
+}
+
+/// Everything the file says of one channel: the one table the writer, the readers and the
+/// live view work from (docs/logging.md, "Channels").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChannelSpec {
+    /// The channel.
+    pub channel: Channel,
+    /// The MCAP topic.
+    pub topic: &'static str,
+    /// The ROS 2 type name, the MCAP schema name.
+    pub schema_name: &'static str,
+    /// The full `ros2msg` definition, dependencies concatenated.
+    pub schema_text: &'static str,
+    /// The payload channel its messages are made from (itself for a payload channel).
+    pub from: Channel,
+    /// The payload field whose CLOCK_MONOTONIC stamp, moved to Unix time by the trial's one
+    /// offset, is each message's log time, publish time (and header stamp, for `/tf`).
+    pub stamp: &'static str,
+    /// The chunks it is written in.
+    pub group: ChunkGroup,
+}
+
+/// The channels, in [`Channel::index`] order.
+pub const CHANNELS: [ChannelSpec; Channel::COUNT] = [
+    ChannelSpec {
+        channel: Channel::MocapFrames,
+        topic: "/onav/mocap/frames",
+        schema_name: MocapFrame::TYPE_NAME,
+        schema_text: MocapFrame::SCHEMA_TEXT,
+        from: Channel::MocapFrames,
+        stamp: "publish_time_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::RobotCmd,
+        topic: "/onav/robot/cmd",
+        schema_name: DriveCommand::TYPE_NAME,
+        schema_text: DriveCommand::SCHEMA_TEXT,
+        from: Channel::RobotCmd,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::ControlState,
+        topic: "/onav/control/state",
+        schema_name: NavState::TYPE_NAME,
+        schema_text: NavState::SCHEMA_TEXT,
+        from: Channel::ControlState,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::ControlTiming,
+        topic: "/onav/control/timing",
+        schema_name: TickTiming::TYPE_NAME,
+        schema_text: TickTiming::SCHEMA_TEXT,
+        from: Channel::ControlTiming,
+        stamp: "publish_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::TrialEvents,
+        topic: "/onav/trial/events",
+        schema_name: TrialEvent::TYPE_NAME,
+        schema_text: TrialEvent::SCHEMA_TEXT,
+        from: Channel::TrialEvents,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::RobotSent,
+        topic: "/onav/robot/sent",
+        schema_name: SentCommand::TYPE_NAME,
+        schema_text: SentCommand::SCHEMA_TEXT,
+        from: Channel::RobotSent,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Payloads,
+    },
+    ChannelSpec {
+        channel: Channel::CmdVel,
+        topic: "/cmd_vel",
+        schema_name: "geometry_msgs/msg/Twist",
+        schema_text: TWIST_SCHEMA,
+        from: Channel::RobotSent,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Derived,
+    },
+    ChannelSpec {
+        channel: Channel::Tf,
+        topic: "/tf",
+        schema_name: "tf2_msgs/msg/TFMessage",
+        schema_text: TF_MESSAGE_SCHEMA,
+        from: Channel::MocapFrames,
+        stamp: "publish_time_ns",
+        group: ChunkGroup::Derived,
+    },
+    ChannelSpec {
+        channel: Channel::Goal,
+        topic: "/onav/control/goal",
+        schema_name: "geometry_msgs/msg/PoseStamped",
+        schema_text: POSE_STAMPED_SCHEMA,
+        from: Channel::ControlState,
+        stamp: "stamp_ns",
+        group: ChunkGroup::Derived,
+    },
+];
+
 impl Channel {
+    /// How many channels there are.
+    pub const COUNT: usize = 9;
+
     /// Every channel, in the order of [`Channel::index`].
-    pub const ALL: [Channel; 7] = [
+    pub const ALL: [Channel; Channel::COUNT] = [
         Channel::MocapFrames,
         Channel::RobotCmd,
         Channel::ControlState,
         Channel::ControlTiming,
         Channel::TrialEvents,
+        Channel::RobotSent,
         Channel::CmdVel,
         Channel::Tf,
+        Channel::Goal,
+    ];
+
+    /// The bus payload channels (what a copy of a trial needs: the others derive from them).
+    pub const PAYLOADS: [Channel; 6] = [
+        Channel::MocapFrames,
+        Channel::RobotCmd,
+        Channel::ControlState,
+        Channel::ControlTiming,
+        Channel::TrialEvents,
+        Channel::RobotSent,
     ];
 
     /// Position in [`Channel::ALL`] (for per-channel tables).
-    pub fn index(self) -> usize {
+    pub const fn index(self) -> usize {
         self as usize
+    }
+
+    /// The channel's row of [`CHANNELS`].
+    pub const fn spec(self) -> &'static ChannelSpec {
+        &CHANNELS[self as usize]
     }
 
     /// The MCAP topic.
     pub fn topic(self) -> &'static str {
-        match self {
-            Channel::MocapFrames => "/onav/mocap/frames",
-            Channel::RobotCmd => "/onav/robot/cmd",
-            Channel::ControlState => "/onav/control/state",
-            Channel::ControlTiming => "/onav/control/timing",
-            Channel::TrialEvents => "/onav/trial/events",
-            Channel::CmdVel => "/cmd_vel",
-            Channel::Tf => "/tf",
-        }
+        self.spec().topic
     }
 
     /// The channel of a topic.
@@ -166,28 +336,22 @@ impl Channel {
 
     /// The ROS 2 type name, the MCAP schema name.
     pub fn schema_name(self) -> &'static str {
-        match self {
-            Channel::MocapFrames => MocapFrame::TYPE_NAME,
-            Channel::RobotCmd => DriveCommand::TYPE_NAME,
-            Channel::ControlState => NavState::TYPE_NAME,
-            Channel::ControlTiming => TickTiming::TYPE_NAME,
-            Channel::TrialEvents => TrialEvent::TYPE_NAME,
-            Channel::CmdVel => "geometry_msgs/msg/Twist",
-            Channel::Tf => "tf2_msgs/msg/TFMessage",
-        }
+        self.spec().schema_name
     }
 
     /// The full `ros2msg` definition, dependencies concatenated.
     pub fn schema_text(self) -> &'static str {
-        match self {
-            Channel::MocapFrames => MocapFrame::SCHEMA_TEXT,
-            Channel::RobotCmd => DriveCommand::SCHEMA_TEXT,
-            Channel::ControlState => NavState::SCHEMA_TEXT,
-            Channel::ControlTiming => TickTiming::SCHEMA_TEXT,
-            Channel::TrialEvents => TrialEvent::SCHEMA_TEXT,
-            Channel::CmdVel => TWIST_SCHEMA,
-            Channel::Tf => TF_MESSAGE_SCHEMA,
-        }
+        self.spec().schema_text
+    }
+
+    /// The chunks its messages go in.
+    pub fn group(self) -> ChunkGroup {
+        self.spec().group
+    }
+
+    /// Whether it is derived from another channel's payload (`/tf`, `/cmd_vel`).
+    pub fn is_derived(self) -> bool {
+        self.spec().from != self
     }
 }
 
@@ -244,6 +408,10 @@ impl Logged for TickTiming {
     const CHANNEL: Channel = Channel::ControlTiming;
 }
 
+impl Logged for SentCommand {
+    const CHANNEL: Channel = Channel::RobotSent;
+}
+
 impl Logged for TrialEvent {
     const CHANNEL: Channel = Channel::TrialEvents;
 
@@ -267,12 +435,22 @@ pub struct Twist {
 }
 
 impl Twist {
-    /// The planar command: linear.x = v, angular.z = omega.
-    pub fn from_command(cmd: &DriveCommand) -> Twist {
+    /// The planar velocity: linear.x = v, angular.z = omega.
+    pub fn planar(v: f64, omega: f64) -> Twist {
         Twist {
-            linear: [cmd.v, 0.0, 0.0],
-            angular: [0.0, 0.0, cmd.omega],
+            linear: [v, 0.0, 0.0],
+            angular: [0.0, 0.0, omega],
         }
+    }
+
+    /// What the robot was sent: linear.x = v, angular.z = omega.
+    pub fn from_sent(sent: &SentCommand) -> Twist {
+        Twist::planar(sent.v, sent.omega)
+    }
+
+    /// The loop's intent: linear.x = v, angular.z = omega.
+    pub fn from_command(cmd: &DriveCommand) -> Twist {
+        Twist::planar(cmd.v, cmd.omega)
     }
 
     /// Writes the CDR message into `buf` (cleared first).
@@ -293,26 +471,28 @@ impl Twist {
     }
 }
 
-/// The `builtin_interfaces/msg/Time` of a CLOCK_MONOTONIC stamp: (sec, nanosec).
+/// The `builtin_interfaces/msg/Time` of a stamp in ns (Unix ns in a trial file; the
+/// epoch is the stamp's): (sec, nanosec).
 ///
-/// Seconds saturate at `i32::MAX` (68 years of uptime).
+/// Seconds saturate at `i32::MAX` (the year 2038 for Unix time, as ROS 2's own `Time`).
 pub fn ros_time(stamp_ns: u64) -> (i32, u32) {
     let sec = i32::try_from(stamp_ns / 1_000_000_000).unwrap_or(i32::MAX);
     (sec, (stamp_ns % 1_000_000_000) as u32)
 }
 
 /// Writes the `tf2_msgs/msg/TFMessage` of a mocap frame into `buf` (cleared first), with no
-/// allocation: one `TransformStamped` per tracked body ([`onav_bus::Body::is_tracked`]), stamped with the
-/// frame's publish time, parent `frame_id`, child frame the body's name, rotation reordered
-/// from the payload's `[w, x, y, z]` to ROS's `x, y, z, w`.
-pub fn encode_tf(frame: &MocapFrame, frame_id: &str, buf: &mut Vec<u8>) {
+/// allocation: one `TransformStamped` per tracked body ([`onav_bus::Body::is_tracked`]), stamped
+/// `stamp_ns` (the writer passes the frame's publish time in Unix ns), parent `frame_id`, child
+/// frame the body's name, rotation reordered from the payload's `[w, x, y, z]` to ROS's `x, y,
+/// z, w`.
+pub fn encode_tf(frame: &MocapFrame, stamp_ns: u64, frame_id: &str, buf: &mut Vec<u8>) {
     let mut w = CdrWriter::new(buf);
     let bodies = frame.bodies();
     // Per transform: stamp 8, frame_id string, padding, child string, padding, 7 f64s.
     w.reserve(4 + bodies.len() * (8 + 4 + frame_id.len() + 1 + MAX_TRANSFORM_TAIL) + BLOCK_LEN);
     // One pass over the bodies: the count is filled in after them.
     let count = w.sequence_len_later();
-    let (sec, nanosec) = ros_time(frame.publish_time_ns);
+    let (sec, nanosec) = ros_time(stamp_ns);
     // Every transform starts 4-aligned with the same stamp and frame_id: their bytes (padding
     // to 4 included) are built once and copied, when they are short enough to.
     let mut prefix_bytes = [0; BLOCK_LEN];
@@ -389,6 +569,46 @@ pub fn decode_tf(data: &[u8]) -> Result<Vec<Transform>, DecodeError> {
     Ok(out)
 }
 
+/// Writes the `geometry_msgs/msg/PoseStamped` of a state's goal into `buf` (cleared first):
+/// stamped `stamp_ns` (the state's stamp in Unix time, as its log time), in `frame_id`, at (goal_x, goal_y, 0), identity
+/// orientation (a goal has no heading).
+pub fn encode_goal(state: &NavState, stamp_ns: u64, frame_id: &str, buf: &mut Vec<u8>) {
+    let mut w = CdrWriter::new(buf);
+    let (sec, nanosec) = ros_time(stamp_ns);
+    w.i32(sec);
+    w.u32(nanosec);
+    w.string(frame_id);
+    w.f64_array(&[state.goal_x, state.goal_y, 0.0, 0.0, 0.0, 0.0, 1.0]);
+}
+
+/// One `geometry_msgs/msg/PoseStamped` read back from `/onav/control/goal`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GoalPose {
+    /// header.stamp.sec.
+    pub sec: i32,
+    /// header.stamp.nanosec.
+    pub nanosec: u32,
+    /// header.frame_id.
+    pub frame_id: String,
+    /// pose.position x, y, z, m.
+    pub position: [f64; 3],
+    /// pose.orientation x, y, z, w.
+    pub orientation_xyzw: [f64; 4],
+}
+
+/// Reads a CDR `geometry_msgs/msg/PoseStamped`.
+pub fn decode_goal(data: &[u8]) -> Result<GoalPose, DecodeError> {
+    let e = DecodeError::cdr(Channel::Goal.schema_name());
+    let mut r = CdrReader::new(data).map_err(&e)?;
+    Ok(GoalPose {
+        sec: r.i32().map_err(&e)?,
+        nanosec: r.u32().map_err(&e)?,
+        frame_id: r.string().map_err(&e)?.to_owned(),
+        position: r.f64_array().map_err(&e)?,
+        orientation_xyzw: r.f64_array().map_err(&e)?,
+    })
+}
+
 /// Any bus payload the logger records (what its drain thread hands to its write thread).
 ///
 /// Not boxed: the queue between the threads holds the samples by value, so no sample
@@ -406,6 +626,8 @@ pub enum Sample {
     Timing(TickTiming),
     /// A trial event.
     Event(TrialEvent),
+    /// What the robot was sent.
+    Sent(SentCommand),
 }
 
 impl Sample {
@@ -417,6 +639,7 @@ impl Sample {
             Sample::State(_) => Channel::ControlState,
             Sample::Timing(_) => Channel::ControlTiming,
             Sample::Event(_) => Channel::TrialEvents,
+            Sample::Sent(_) => Channel::RobotSent,
         }
     }
 }
@@ -435,10 +658,14 @@ pub enum LoggedMessage {
     Timing(TickTiming),
     /// From `/onav/trial/events`.
     Event(TrialEvent),
+    /// From `/onav/robot/sent`.
+    Sent(SentCommand),
     /// From `/cmd_vel`.
     CmdVel(Twist),
     /// From `/tf`.
     Tf(Vec<Transform>),
+    /// From `/onav/control/goal`.
+    Goal(GoalPose),
 }
 
 impl LoggedMessage {
@@ -450,12 +677,15 @@ impl LoggedMessage {
             Channel::ControlState => LoggedMessage::State(NavState::decode_cdr(data)?),
             Channel::ControlTiming => LoggedMessage::Timing(TickTiming::decode_cdr(data)?),
             Channel::TrialEvents => LoggedMessage::Event(TrialEvent::decode_cdr(data)?),
+            Channel::RobotSent => LoggedMessage::Sent(SentCommand::decode_cdr(data)?),
             Channel::CmdVel => LoggedMessage::CmdVel(Twist::decode_cdr(data)?),
             Channel::Tf => LoggedMessage::Tf(decode_tf(data)?),
+            Channel::Goal => LoggedMessage::Goal(decode_goal(data)?),
         })
     }
 
-    /// The bus payload, for the five onav channels (None for `/cmd_vel` and `/tf`).
+    /// The bus payload, for the payload channels (None for the derived `/cmd_vel`, `/tf` and
+    /// `/onav/control/goal`).
     pub fn sample(&self) -> Option<Sample> {
         Some(match self {
             LoggedMessage::Mocap(m) => Sample::Mocap(*m),
@@ -463,8 +693,79 @@ impl LoggedMessage {
             LoggedMessage::State(m) => Sample::State(*m),
             LoggedMessage::Timing(m) => Sample::Timing(*m),
             LoggedMessage::Event(m) => Sample::Event(*m),
-            LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) => return None,
+            LoggedMessage::Sent(m) => Sample::Sent(*m),
+            LoggedMessage::CmdVel(_) | LoggedMessage::Tf(_) | LoggedMessage::Goal(_) => {
+                return None
+            }
         })
+    }
+}
+
+/// Encodes a bus sample into every channel it is recorded on, as the trial file holds it: its
+/// own channel, and, when `ros_channels` is on, `/tf` from a frame, `/cmd_vel` from a sent
+/// command and `/onav/control/goal` from a state, their header stamps `time_ns` (the sample's
+/// stamp in Unix time, [`ChannelSpec::stamp`] moved by the trial's offset). `put` is called
+/// once per channel with the CDR bytes (in `buf`, reused). The live viewer (`onav-view`)
+/// serves what this gives, so Foxglove sees the same topics, schemas and bytes live as in a
+/// recorded trial; the trial writer makes the same bytes in the same order.
+pub fn encode_channels(
+    sample: &Sample,
+    time_ns: u64,
+    tf_frame_id: &str,
+    ros_channels: bool,
+    buf: &mut Vec<u8>,
+    mut put: impl FnMut(Channel, &[u8]),
+) {
+    match sample {
+        Sample::Mocap(frame) => {
+            frame.encode_cdr(buf);
+            put(Channel::MocapFrames, buf);
+            if ros_channels {
+                encode_tf(frame, time_ns, tf_frame_id, buf);
+                put(Channel::Tf, buf);
+            }
+        }
+        Sample::Cmd(cmd) => {
+            cmd.encode_cdr(buf);
+            put(Channel::RobotCmd, buf);
+        }
+        Sample::Sent(sent) => {
+            sent.encode_cdr(buf);
+            put(Channel::RobotSent, buf);
+            if ros_channels {
+                Twist::from_sent(sent).encode_cdr(buf);
+                put(Channel::CmdVel, buf);
+            }
+        }
+        Sample::State(state) => {
+            state.encode_cdr(buf);
+            put(Channel::ControlState, buf);
+            if ros_channels {
+                encode_goal(state, time_ns, tf_frame_id, buf);
+                put(Channel::Goal, buf);
+            }
+        }
+        Sample::Timing(timing) => {
+            timing.encode_cdr(buf);
+            put(Channel::ControlTiming, buf);
+        }
+        Sample::Event(event) => {
+            event.encode_cdr(buf);
+            put(Channel::TrialEvents, buf);
+        }
+    }
+}
+
+/// The stamp of a bus sample that is the log time of all its channels, CLOCK_MONOTONIC ns
+/// ([`ChannelSpec::stamp`]).
+pub fn sample_stamp_ns(sample: &Sample) -> u64 {
+    match sample {
+        Sample::Mocap(m) => m.log_time_ns(),
+        Sample::Cmd(m) => m.log_time_ns(),
+        Sample::Sent(m) => m.log_time_ns(),
+        Sample::State(m) => m.log_time_ns(),
+        Sample::Timing(m) => m.log_time_ns(),
+        Sample::Event(m) => m.log_time_ns(),
     }
 }
 
@@ -518,6 +819,13 @@ pub(crate) mod tests {
             robot_theta: 2.0f64.sqrt(),
             mode: DriveMode::Run as u32,
             candidates: 2,
+            tanh_z: (0.1f64 + 0.2).tanh(),
+            u_star: 5.0,
+            goal_x: -0.0,
+            goal_y: 6.1,
+            speed_scale: 0.5,
+            ttc: f64::INFINITY,
+            ttc_id: -1,
         }
     }
 
@@ -548,7 +856,23 @@ pub(crate) mod tests {
             publish_ns: base + 80_000,
             overruns: 3,
             input_gaps: u64::MAX,
+            lateness_ns: 50_000,
         }
+    }
+
+    /// What the drive sent for tick `seq`: awkward floats, every field set.
+    pub(crate) fn sample_sent(seq: u64) -> SentCommand {
+        let mut sent = SentCommand::new(
+            onav_bus::Actuator::Ros2Twist,
+            onav_bus::SentWhy::Stream,
+            0.75,
+            0.1 + 0.2,
+        )
+        .from_command(&sample_cmd(seq));
+        sent.seq = seq;
+        sent.stamp_ns = 5_000_000_200 + seq * 10_000_000;
+        sent.limited = (seq % 2) as u32;
+        sent
     }
 
     fn round_trip<M: Logged + PartialEq + core::fmt::Debug>(value: M) -> Vec<u8> {
@@ -571,6 +895,7 @@ pub(crate) mod tests {
         assert_eq!(back.robot_y.to_bits(), 1e-310f64.to_bits());
         round_trip(sample_cmd(5));
         round_trip(sample_timing(6));
+        round_trip(sample_sent(7));
         let mut event = TrialEvent::new(TrialEventKind::FailsafeEntered, Origin::Loop, 9, "stale");
         event.seq = 2;
         event.stamp_ns = 77;
@@ -653,7 +978,7 @@ pub(crate) mod tests {
     fn tf_has_one_transform_per_tracked_body() {
         let frame = sample_frame(1);
         let mut buf = Vec::new();
-        encode_tf(&frame, "world", &mut buf);
+        encode_tf(&frame, frame.publish_time_ns, "world", &mut buf);
         let tf = decode_tf(&buf).unwrap();
         assert_eq!(tf.len(), 2, "the occluded body is left out");
         assert_eq!(tf[0].child_frame_id, "jackal");
@@ -814,9 +1139,22 @@ pub(crate) mod tests {
             w.u64(p.input_seq);
         }
 
-        /// The old hand-written encoder of NavState.
+        /// The old hand-written encoder of NavState, with the governor's fields at the end.
         pub(super) fn state(p: &NavState, buf: &mut Vec<u8>) {
             let mut w = CdrWriter::new(buf);
+            state_fields_before_governor(p, &mut w);
+            w.f64(p.speed_scale);
+            w.f64(p.ttc);
+            w.i64(p.ttc_id);
+        }
+
+        /// NavState as written before the speed governor (no `speed_scale`, `ttc`, `ttc_id`).
+        pub(super) fn state_before_governor(p: &NavState, buf: &mut Vec<u8>) {
+            let mut w = CdrWriter::new(buf);
+            state_fields_before_governor(p, &mut w);
+        }
+
+        fn state_fields_before_governor(p: &NavState, w: &mut CdrWriter<'_>) {
             w.u64(p.seq);
             w.u64(p.tick);
             w.u64(p.stamp_ns);
@@ -832,6 +1170,10 @@ pub(crate) mod tests {
             w.f64(p.robot_theta);
             w.u32(p.mode);
             w.u32(p.candidates);
+            w.f64(p.tanh_z);
+            w.f64(p.u_star);
+            w.f64(p.goal_x);
+            w.f64(p.goal_y);
         }
 
         /// The old hand-written encoder of TickTiming.
@@ -847,6 +1189,7 @@ pub(crate) mod tests {
             w.u64(p.publish_ns);
             w.u64(p.overruns);
             w.u64(p.input_gaps);
+            w.u64(p.lateness_ns);
         }
 
         /// The old hand-written decoder of MocapFrame.
@@ -910,6 +1253,42 @@ pub(crate) mod tests {
                 robot_theta: r.f64().ok()?,
                 mode: r.u32().ok()?,
                 candidates: r.u32().ok()?,
+                // Files written before the live view's fields, or the governor's, end here.
+                tanh_z: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                u_star: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                goal_x: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                goal_y: if r.remaining() == 0 {
+                    0.0
+                } else {
+                    r.f64().ok()?
+                },
+                speed_scale: if r.remaining() == 0 {
+                    1.0
+                } else {
+                    r.f64().ok()?
+                },
+                ttc: if r.remaining() == 0 {
+                    f64::INFINITY
+                } else {
+                    r.f64().ok()?
+                },
+                ttc_id: if r.remaining() == 0 {
+                    onav_bus::NO_FOCAL
+                } else {
+                    r.i64().ok()?
+                },
             })
         }
 
@@ -927,6 +1306,7 @@ pub(crate) mod tests {
                 publish_ns: r.u64().ok()?,
                 overruns: r.u64().ok()?,
                 input_gaps: r.u64().ok()?,
+                lateness_ns: r.u64().ok()?,
             })
         }
 
@@ -1056,6 +1436,16 @@ pub(crate) mod tests {
             "uint32 mode\n",
             "# How many humans were candidates (in range, in view, approaching).\n",
             "uint32 candidates\n",
+            "float64 tanh_z\n",
+            "float64 u_star\n",
+            "float64 goal_x\n",
+            "float64 goal_y\n",
+            "# The governor's speed scale.\n",
+            "float64 speed_scale\n",
+            "# The least time to collision, s.\n",
+            "float64 ttc\n",
+            "# Body id of the human with the least time to collision.\n",
+            "int64 ttc_id\n",
         );
 
         /// `onav_msgs/msg/TickTiming`.
@@ -1081,6 +1471,7 @@ pub(crate) mod tests {
             "uint64 overruns\n",
             "# Mocap frames lost by the loop's subscriber (seq gaps) since start.\n",
             "uint64 input_gaps\n",
+            "uint64 lateness_ns\n",
         );
 
         /// `onav_msgs/msg/TrialEvent`.
@@ -1204,7 +1595,7 @@ pub(crate) mod tests {
             reference::frame(&frame, &mut want);
             assert_eq!(got, want, "frame of round {round}");
             let frame_id = &frame_ids[round % frame_ids.len()];
-            encode_tf(&frame, frame_id, &mut got);
+            encode_tf(&frame, frame.publish_time_ns, frame_id, &mut got);
             reference::tf(&frame, frame_id, &mut want);
             assert_eq!(got, want, "/tf of round {round}, frame_id {frame_id:?}");
 
@@ -1258,6 +1649,13 @@ pub(crate) mod tests {
             robot_theta: noise.float(),
             mode: noise.below(6) as u32,
             candidates: noise.next() as u32,
+            tanh_z: noise.float(),
+            u_star: noise.float(),
+            goal_x: noise.float(),
+            goal_y: noise.float(),
+            speed_scale: noise.float(),
+            ttc: noise.float(),
+            ttc_id: noise.next() as i64,
         }
     }
 
@@ -1273,6 +1671,7 @@ pub(crate) mod tests {
             publish_ns: noise.next(),
             overruns: noise.next(),
             input_gaps: noise.next(),
+            lateness_ns: noise.next(),
         }
     }
 
@@ -1361,6 +1760,25 @@ pub(crate) mod tests {
             event.encode_cdr(&mut got);
             reference::event(&event, &mut want);
             assert_eq!(got, want, "event of round {round}");
+        }
+    }
+
+    #[test]
+    fn a_state_written_before_the_governor_decodes_with_the_governor_off() {
+        let mut noise = Noise(0x3c6e_f372_fe94_f82b);
+        let mut buf = Vec::new();
+        for _ in 0..100 {
+            let state = noisy_state(&mut noise);
+            reference::state_before_governor(&state, &mut buf);
+            let old = NavState::decode_cdr(&buf).expect("an old state decodes");
+            let want = NavState {
+                speed_scale: 1.0,
+                ttc: f64::INFINITY,
+                ttc_id: onav_bus::NO_FOCAL,
+                ..state
+            };
+            assert!(same(&old, &want), "{old:?}\nwant {want:?}");
+            agree(&buf, reference::decode_state, "old state");
         }
     }
 

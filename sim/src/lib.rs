@@ -6,7 +6,9 @@
 //! - [`sweep`]: one configuration over the human's bearing angle and onset (adapt, keep, collide);
 //! - [`plot`]: the PNGs, one module per figure (trial, grid, bifurcation, sweep);
 //! - [`files`]: a trial's directory (`summary.json`, `trajectory.csv`, `trial.png`);
-//! - [`live`]: the lab as a process (`onav-sim live`), on the bus or as Vicon UDP.
+//! - [`live`]: the lab as a process (`onav-sim live`), on the bus or as Vicon UDP;
+//! - [`crowd`]: beyond the paper, the robot crossing a recorded ETH/UCY crowd (`onav-sim crowd`):
+//!   a straight line, the law, and the law with the speed governor.
 //!
 //! ```
 //! use onav_sim::grid::{grid_scenario, Lean};
@@ -18,6 +20,7 @@
 //! assert!(!result.metrics.collided && !result.metrics.deadlock);
 //! ```
 
+pub mod crowd;
 pub mod files;
 pub mod grid;
 pub mod live;

@@ -1,6 +1,6 @@
 //! `onav-replay`: play, bench, resim and recover onav trial files (see the `onav_replay` docs).
 //!
-//! Exit codes: 0 success (resim: identical), 1 resim diverged, 2 an error (named on stderr),
+//! Exit codes: 0 success (resim: identical; a what-if written), 1 resim diverged, 2 an error (named on stderr),
 //! 3 `play` found no loop to play into (no `onav-loop` ticking under the prefix within
 //! `--wait-for-loop`; said on stderr, with what to start). `play --check` only validates the
 //! flags (or the `--config-table`) and the source: `ok` and 0, or the refusal and 2; no bus.
@@ -17,12 +17,15 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use onav_bus::ipc::Bus;
 use onav_bus::monotonic_ns;
 use onav_logger::read::channel_counts;
-use onav_replay::bench::{run_bench, summary_table, write_outputs, BenchOptions};
+use onav_replay::bench::{
+    compare_view, run_bench, summary_table, view_table, write_outputs, BenchOptions,
+};
 use onav_replay::play::{
     play, wait_for_loop, PlayOptions, PlayTable, Progress, DEFAULT_WAIT_FOR_LOOP_S,
 };
 use onav_replay::resim::{resim, Verdict};
 use onav_replay::source::{open_source, survey, SourceKind};
+use onav_replay::whatif::{whatif, write_whatif, WhatIfOptions};
 use onav_rt::sched::{apply_rt_settings, sleep_until_ns, RtSettings};
 
 #[derive(Parser)]
@@ -123,11 +126,31 @@ enum Cmd {
         /// Also run onav-logger, recording into OUT/trial/ (for a soak with the logger on).
         #[arg(long)]
         with_logger: bool,
+        /// Compare the loop's timing with and without someone watching: --rounds rounds, each
+        /// a run without and a run with onav-view (one client reading every channel) and onav
+        /// top (in a pseudo-terminal), in alternating order; writes OUT/view-comparison.json
+        /// and each run's report in OUT/round-N-{bare,view}/.
+        #[arg(long)]
+        with_view: bool,
+        /// Rounds of --with-view.
+        #[arg(long, default_value_t = 4)]
+        rounds: usize,
     },
     /// Recompute every logged tick from the frame it used and compare with the log, bit for bit.
+    /// With --set: a what-if instead, the logged humans open loop and the robot closed loop
+    /// through the Jackal model with the changed parameters; plots and metrics into --out.
     Resim {
         /// The trial file.
         trial: PathBuf,
+        /// A [nav] or [safety] key and its value, e.g. beta_deg=30 (repeatable): a what-if.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Where the what-if's whatif.png, trajectory.csv and metrics.json go.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// How long the what-if robot may drive on after the log ends, s.
+        #[arg(long, default_value_t = 10.0)]
+        extend: f64,
     },
     /// Rewrite a crashed trial file (no footer) into a finished one.
     Recover {
@@ -296,6 +319,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             no_cyclictest,
             looped,
             with_logger,
+            with_view,
+            rounds,
         } => {
             let mut options = BenchOptions::new(trial, out);
             options.rate_hz = rate_hz;
@@ -313,6 +338,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let stop = stop_flag()?;
             let (frames, _) = survey(&options.trial, 100.0)?;
             let progress = bar(frames, "frames");
+            if with_view {
+                let comparison = compare_view(&options, rounds, &stop, |p| show(&progress, p))?;
+                progress.finish_and_clear();
+                let path = options.out.join("view-comparison.json");
+                std::fs::write(&path, serde_json::to_vec_pretty(&comparison)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                print!("{}", view_table(&comparison));
+                println!("wrote {}", path.display());
+                return Ok(ExitCode::SUCCESS);
+            }
             // The files of the bench's own iceoryx2 prefix are gone when it returns.
             let run = run_bench(&options, &stop, |p| show(&progress, p))?;
             progress.finish_and_clear();
@@ -325,7 +360,37 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Cmd::Resim { trial } => {
+        Cmd::Resim {
+            trial,
+            set,
+            out,
+            extend,
+        } => {
+            match (set.is_empty(), out) {
+                (true, Some(_)) => anyhow::bail!(
+                    "--out is for a what-if: give at least one --set KEY=VALUE (without --set, resim compares the log bit for bit and writes nothing)"
+                ),
+                (false, None) => anyhow::bail!("--set makes a what-if: give --out DIR for its plots and metrics"),
+                (false, Some(out)) => {
+                    let mut options = WhatIfOptions::new(set);
+                    options.extend_s = extend;
+                    let report = whatif(&trial, &options)?;
+                    write_whatif(&report, &out)?;
+                    print!("{}", report.table());
+                    println!(
+                        "what-if: {} logged ticks{} -> {}/whatif.png, trajectory.csv, metrics.json",
+                        report.logged_ticks,
+                        if report.extended_ticks > 0 {
+                            format!(", {} more after the log's end", report.extended_ticks)
+                        } else {
+                            String::new()
+                        },
+                        out.display()
+                    );
+                    return Ok(ExitCode::SUCCESS);
+                }
+                (true, None) => {}
+            }
             let report = resim(&trial)?;
             println!("{}", report.recovery);
             if report.cut_off > 0 {

@@ -1,5 +1,6 @@
 //! `onav`: start, supervise and stop the processes of a stack configuration (the body is
-//! `onav_launch::run`; this is its arguments, the signal handler and the exit code).
+//! `onav_launch::run`; this is its arguments, the signal handler and the exit code),
+//! and `onav top`, the terminal monitor of a running stack (`onav_top::run`).
 //!
 //! SIGINT (Ctrl-C), SIGTERM and SIGHUP each count as a stop request: the first stops the stack
 //! in order (the loop first, the logger last), the second is only noted, the third kills every
@@ -16,6 +17,7 @@ use onav_launch::run::{check_stack, run, Event, LaunchError, RunOptions, StopReq
 use onav_proc::{write_line, Forward};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -51,6 +53,16 @@ enum Cmd {
         #[arg(long)]
         check: bool,
     },
+    /// Watch a running stack in this terminal (rates, gaps, the loop's lateness, the law, the
+    /// processes); q quits.
+    Top {
+        /// The stack's iceoryx2 prefix [default: ONAV_IOX_PREFIX, else onav_].
+        #[arg(long)]
+        prefix: Option<String>,
+        /// Milliseconds between two screens.
+        #[arg(long, default_value_t = 250)]
+        refresh_ms: u64,
+    },
     /// Print the embedded default configuration.
     ShowDefault,
 }
@@ -79,6 +91,28 @@ fn failed(e: &LaunchError) -> ExitCode {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Cmd::Top { prefix, refresh_ms } => {
+            let prefix = prefix.unwrap_or_else(onav_bus::ipc::run_prefix);
+            let stopping = Arc::new(AtomicBool::new(false));
+            {
+                let stopping = stopping.clone();
+                if let Err(e) = ctrlc::set_handler(move || stopping.store(true, Ordering::SeqCst)) {
+                    let _ = write_line(
+                        Forward::Stderr,
+                        &format!("onav top: installing the signal handler: {e}"),
+                    );
+                    return ExitCode::FAILURE;
+                }
+            }
+            let refresh = Duration::from_millis(refresh_ms.clamp(50, 10_000));
+            match onav_top::run(&prefix, refresh, &stopping) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    let _ = write_line(Forward::Stderr, &format!("onav top: {e:#}"));
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Cmd::ShowDefault => {
             print!("{}", onav_launch::EMBEDDED_SIM);
             ExitCode::SUCCESS

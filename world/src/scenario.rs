@@ -13,6 +13,7 @@
 //! | `stale_after_s` | the loop's watchdog: no fresh frame this long is a failsafe, as `[loop] stale_after_s` [0.05, never below 3 periods] |
 //! | `[robot]` | `start = [x, y]`, `heading_deg`, `goal = [x, y]`, `name` ["jackal"], and the platform's limits `v_max` [2.0], `omega_max` [4.0], `accel_max` [20], `angular_accel_max` [25] |
 //! | `[nav]` | the law's parameters: a preset and overrides ([`onav_nav::params`]) |
+//! | `[safety]` | the speed governor ([`onav_nav::safety`]) [off] |
 //! | `[mocap]` | the virtual Vicon: `rate_hz` [100], `noise_m` (position std dev) [0.0005], `heading_noise_deg` [0], `seed` [1]; a tracked hat's gait sway `sway_heading_deg` [0], `sway_position_m` [0], `step_hz` [1.9]; occlusions `dropout_per_s` [0], `dropout_frames` [5], `dropout_robot` [false]; latency `latency_s` [0], `latency_jitter_s` [0] (see [`MocapConfig`]) |
 //! | `[[human]]` | a human (see [`HumanConfig`] and [`Behaviour`]): `start`, `goal`, `speed`, `behaviour` = `straight` \| `bear-left` \| `bear-right` (`bear_deg` [15], `offset_m` lane cap [1.0], `bear_after_s` [0]) \| `pause` (`pause_at_s`, `pause_s`) \| `keep-side` (`side` = `left` \| `right`, `clearance_m` [1.0]) \| `social-force` \| `orca`; `start_s` [0], `id`, `name` |
 //! | `[[recorded]]` | real people from an ETH/UCY file (see [`RecordedConfig`]) |
@@ -43,6 +44,7 @@
 
 use onav_bus::MAX_BODIES;
 use onav_nav::params::{NavConfig, NavParams, ParamError, PlatformLimits};
+use onav_nav::safety::SafetyConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -76,6 +78,9 @@ pub struct Scenario {
     /// The law's parameters.
     #[serde(default)]
     pub nav: NavConfig,
+    /// The speed governor.
+    #[serde(default)]
+    pub safety: SafetyConfig,
     /// The virtual Vicon.
     #[serde(default)]
     pub mocap: MocapConfig,
@@ -451,9 +456,10 @@ impl Scenario {
         }
     }
 
-    /// The law's parameters (the `[nav]` table resolved and validated).
+    /// The law's parameters (the `[nav]` table resolved, with the `[safety]` table's governor,
+    /// validated).
     pub fn nav_params(&self) -> Result<NavParams, ScenarioError> {
-        Ok(self.nav.resolve()?)
+        Ok(self.nav.resolve_with(&self.safety)?)
     }
 
     /// Checks every value; the error names the key at fault.
@@ -843,6 +849,18 @@ speed = 1.09
         }
         let ok = HEAD_ON.replacen("speed = 1.09", "speed = 1.09\nbehaviour = \"orca\"", 1);
         assert!(Scenario::from_toml_str(&ok, Path::new(".")).is_ok());
+        let err = err_of(&format!(
+            "{HEAD_ON}[safety]\nenabled = true\nradius_m = 0\n"
+        ));
+        assert!(err.starts_with("safety.radius_m"), "{err}");
+        let on = Scenario::from_toml_str(
+            &format!("{HEAD_ON}[safety]\nenabled = true\n"),
+            Path::new("."),
+        )
+        .expect("ok");
+        assert!(on.nav_params().expect("ok").safety.enabled);
+        let off = Scenario::from_toml_str(HEAD_ON, Path::new(".")).expect("ok");
+        assert!(!off.nav_params().expect("ok").safety.enabled);
     }
 
     #[test]

@@ -98,6 +98,20 @@ pub fn cmd(seq: u64) -> DriveCommand {
     }
 }
 
+/// What the drive sent for `cmd(seq)`: the same velocity, stamped when it was written.
+pub fn sent(seq: u64) -> onav_bus::SentCommand {
+    let mut s = onav_bus::SentCommand::new(
+        onav_bus::Actuator::Ros2Twist,
+        onav_bus::SentWhy::Stream,
+        0.75,
+        0.1 + 0.2,
+    )
+    .from_command(&cmd(seq));
+    s.seq = seq;
+    s.stamp_ns = T0 + seq * 10_000_000 + 99_000;
+    s
+}
+
 pub fn state(seq: u64) -> NavState {
     NavState {
         seq,
@@ -115,6 +129,13 @@ pub fn state(seq: u64) -> NavState {
         robot_theta: 0.0,
         mode: DriveMode::Run as u32,
         candidates: 1,
+        tanh_z: (0.1f64 + 0.2).tanh(),
+        u_star: 5.0,
+        goal_x: 0.0,
+        goal_y: 6.1,
+        speed_scale: 0.5,
+        ttc: 2.5 - seq as f64 * 0.01,
+        ttc_id: 1,
     }
 }
 
@@ -131,6 +152,7 @@ pub fn timing(seq: u64) -> TickTiming {
         publish_ns: t + 95_000,
         overruns: 0,
         input_gaps: 0,
+        lateness_ns: 30_000,
     }
 }
 
