@@ -17,6 +17,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use onav_bus::ipc::Bus;
 use onav_bus::monotonic_ns;
 use onav_logger::read::channel_counts;
+use onav_replay::bench::frame::{frame_table, run_frame_triggered, write_frame_outputs};
 use onav_replay::bench::{
     compare_view, run_bench, summary_table, view_table, write_outputs, BenchOptions,
 };
@@ -135,6 +136,20 @@ enum Cmd {
         /// Rounds of --with-view.
         #[arg(long, default_value_t = 4)]
         rounds: usize,
+        /// The loop's mode: periodic (wake-up lateness against the bare timer and
+        /// cyclictest) or frame-triggered (frame publish to command publish against a bare
+        /// iceoryx2 publisher and listener doing one wake-up; writes OUT/frame-triggered.json).
+        #[arg(long, value_enum, default_value_t = BenchMode::Periodic)]
+        mode: BenchMode,
+        /// Interleave in N rounds of short windows (periodic: the loop, the bare timer and
+        /// cyclictest, the loop stopped outside its own window; frame-triggered: the loop and
+        /// the bare wake-up), so host noise lands on all alike; each ratio is also given per
+        /// round with its 10-90 % interval. 0: one after another (periodic only).
+        #[arg(long, default_value_t = 0)]
+        windows: usize,
+        /// Length of each window, s.
+        #[arg(long, default_value_t = 1.0)]
+        window_s: f64,
     },
     /// Recompute every logged tick from the frame it used and compare with the log, bit for bit.
     /// With --set: a what-if instead, the logged humans open loop and the robot closed loop
@@ -160,6 +175,15 @@ enum Cmd {
         #[arg(short, long)]
         output: PathBuf,
     },
+}
+
+/// The loop mode `onav-replay bench` measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum BenchMode {
+    /// Its own timer: wake-up lateness.
+    Periodic,
+    /// A tick per frame: frame publish to command publish.
+    FrameTriggered,
 }
 
 fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
@@ -321,6 +345,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             with_logger,
             with_view,
             rounds,
+            mode,
+            windows,
+            window_s,
         } => {
             let mut options = BenchOptions::new(trial, out);
             options.rate_hz = rate_hz;
@@ -335,7 +362,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             options.cyclictest = !no_cyclictest;
             options.looped = looped;
             options.with_logger = with_logger;
+            options.windows = windows;
+            options.window_s = window_s;
+            if !(window_s.is_finite() && window_s > 0.0) {
+                anyhow::bail!("--window-s must be a positive number of seconds, got {window_s}");
+            }
             let stop = stop_flag()?;
+            if mode == BenchMode::FrameTriggered {
+                if attach || with_view || with_logger || looped {
+                    anyhow::bail!(
+                        "--mode frame-triggered starts its own loop and times it alone: \
+                         --attach, --with-view, --with-logger and --loop do not apply"
+                    );
+                }
+                let run = run_frame_triggered(&options, &stop)?;
+                write_frame_outputs(&run, &options.out)?;
+                print!("{}", frame_table(&run.report));
+                println!(
+                    "wrote {}/frame-triggered.json, loop_latency.hgrm, bare_latency.hgrm",
+                    options.out.display()
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             let (frames, _) = survey(&options.trial, 100.0)?;
             let progress = bar(frames, "frames");
             if with_view {

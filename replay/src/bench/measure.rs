@@ -86,7 +86,7 @@ pub(super) fn warm_up(
 }
 
 /// The CPU the player takes, off the loop's (`--cpu`): the next one this process may run on.
-fn player_cpu_for(loop_cpu: usize) -> Option<usize> {
+pub(super) fn player_cpu_for(loop_cpu: usize) -> Option<usize> {
     let allowed = allowed_cpus().ok()?;
     allowed
         .iter()
@@ -180,6 +180,10 @@ pub(super) struct LoopMeasures {
     pub(super) last: TickTiming,
     /// Ticks in the window.
     pub(super) ticks: u64,
+    /// Deadlines the loop missed within the window (of windows, summed).
+    pub(super) overruns: u64,
+    /// Frames the loop's subscriber lost within the window (of windows, summed).
+    pub(super) input_gaps: u64,
 }
 
 impl LoopMeasures {
@@ -207,6 +211,8 @@ impl LoopMeasures {
             first,
             last,
             ticks: window.len() as u64,
+            overruns: last.overruns.saturating_sub(first.overruns),
+            input_gaps: last.input_gaps.saturating_sub(first.input_gaps),
         };
         let t0 = first.deadline_ns;
         let mut prev: Option<TickTiming> = None;
@@ -238,6 +244,41 @@ impl LoopMeasures {
             prev = Some(*t);
         }
         Some(m)
+    }
+}
+
+impl LoopMeasures {
+    /// Adds another window's measures to these (histograms summed, timelines joined, counts
+    /// summed; `last` becomes the other's).
+    pub(super) fn merge(&mut self, other: LoopMeasures) {
+        let _ = self.hop.add(&other.hop);
+        let _ = self.input_to_command.add(&other.input_to_command);
+        let _ = self.lateness.add(&other.lateness);
+        let _ = self.period_error.add(&other.period_error);
+        let _ = self.compute.add(&other.compute);
+        let t0 = self.first.deadline_ns;
+        let shift = other.first.deadline_ns.saturating_sub(t0) as f64 * 1e-9;
+        let other_t0 = other.timeline.first().map_or(0.0, |p| p.0);
+        self.timeline.extend(
+            other
+                .timeline
+                .iter()
+                .map(|&(t, late)| (t - other_t0 + shift, late)),
+        );
+        self.last = other.last;
+        self.ticks += other.ticks;
+        self.overruns += other.overruns;
+        self.input_gaps += other.input_gaps;
+    }
+}
+
+impl Baseline {
+    /// Adds another window's wake-ups (timeline shifted to follow these).
+    pub(super) fn merge(&mut self, other: Baseline) {
+        let _ = self.lateness.add(&other.lateness);
+        let shift = self.timeline.last().map_or(0.0, |p| p.0);
+        self.timeline
+            .extend(other.timeline.iter().map(|&(t, late)| (t + shift, late)));
     }
 }
 

@@ -53,19 +53,24 @@ use crate::loop_config::{loop_config_of, LoopConfigError};
 use crate::play::{PlayStats, Progress};
 use onav_logger::TrialHead;
 
+pub mod frame;
+pub mod machine;
 mod measure;
 pub mod options;
 mod processes;
 pub mod report;
+pub mod windows;
 
 pub use options::{bench_loop_table, default_loop_exe, BenchOptions};
 use report::Measured;
 pub use report::{summary_table, write_outputs, BenchReport, BenchRun, Drops, Settings};
 
+use machine::Machine;
 use measure::{
     measure_baseline, play_trial, run_cyclictest, settle, warm_up, Collector, LoopMeasures,
 };
 use processes::{start_logger, start_loop, start_watchers};
+use windows::interleave;
 
 /// The benchmark failed.
 #[derive(Debug, thiserror::Error)]
@@ -146,7 +151,8 @@ pub fn run_bench(
     } else {
         None
     };
-    let (prefix, process) = if options.attach {
+    let machine = Machine::read();
+    let (prefix, mut process) = if options.attach {
         (run_prefix(), None)
     } else {
         let p = start_loop(options, &table, &own_prefix)?;
@@ -157,6 +163,52 @@ pub fn run_bench(
     let mut collector = Collector::open(&bus)?;
 
     warm_up(options, &mut publisher, &mut collector, period_ns, &prefix)?;
+    if options.windows > 0 {
+        let Some(loop_process) = process.as_mut() else {
+            return Err(BenchError::Config(
+                "--windows stops and resumes the loop: it needs the bench's own (not --attach)"
+                    .into(),
+            ));
+        };
+        let done = interleave(
+            options,
+            stop,
+            &mut publisher,
+            &mut collector,
+            &mut progress,
+            loop_process,
+            &rt,
+            period_ns,
+        )?;
+        let rt_line = process.as_ref().and_then(|p| p.rt_line.clone());
+        if let Some(p) = process {
+            p.stop(options.timeout);
+        }
+        let logger_ran = logger.is_some();
+        let view_client = watchers.map(|w| w.stop(options.timeout));
+        if let Some(l) = logger {
+            l.stop(options.timeout);
+        }
+        collector.drain()?;
+        let Some(measures) = done.measures else {
+            return Err(BenchError::NoTicks(prefix));
+        };
+        let measured = Measured {
+            period_ns,
+            stats: done.stats,
+            player_cpu: done.player_cpu,
+            measures,
+            baseline: done.baseline,
+            cyclictest: done.cyclictest,
+            bus_gaps: (collector.cmds.gaps(), collector.timings.gaps()),
+            rt_line,
+            with_logger: logger_ran,
+            view_client,
+            machine,
+            windows: Some(done.windows),
+        };
+        return Ok(measured.into_run(options, Some(prefix)));
+    }
     let (stats, player_cpu): (PlayStats, Option<usize>) =
         play_trial(options, stop, &mut publisher, &mut collector, &mut progress)?;
     let play_end = monotonic_ns();
@@ -193,6 +245,8 @@ pub fn run_bench(
         rt_line,
         with_logger: logger_ran,
         view_client,
+        machine,
+        windows: None,
     };
     Ok(measured.into_run(options, (!options.attach).then_some(prefix)))
 }

@@ -46,6 +46,17 @@ pub struct BenchOptions {
     pub with_view: bool,
     /// Bounded waits (READY, warm-up, the loop's exit).
     pub timeout: Duration,
+    /// Interleaved rounds (0: one run of each, one after another). Periodic: each round is a
+    /// window of the loop, one of the bare timer and one of cyclictest (the loop stopped with
+    /// SIGSTOP outside its own), in rotating order; frame-triggered: a window of the loop and
+    /// one of the bare wake-up, alternating. Ratios are then also given per round, with their
+    /// interval across rounds.
+    pub windows: usize,
+    /// Length of each window, s.
+    pub window_s: f64,
+    /// Benchmark the frame-triggered loop (`--mode frame-triggered`): frame publish to command
+    /// publish against a bare iceoryx2 publisher and listener.
+    pub frame_triggered: bool,
 }
 
 impl BenchOptions {
@@ -68,6 +79,9 @@ impl BenchOptions {
             with_logger: false,
             with_view: false,
             timeout: Duration::from_secs(20),
+            windows: 0,
+            window_s: 1.0,
+            frame_triggered: false,
         }
     }
 
@@ -107,6 +121,12 @@ pub fn bench_loop_table(
     }
     rt.insert("mlockall".into(), toml::Value::Boolean(options.mlockall));
     table.insert("rt".into(), toml::Value::Table(rt));
+    let mode = if options.frame_triggered {
+        "frame-triggered"
+    } else {
+        "periodic"
+    };
+    table.insert("mode".into(), toml::Value::String(mode.into()));
     loop_config_of(&table).map_err(|e| BenchError::Config(e.to_string()))?;
     Ok(table)
 }

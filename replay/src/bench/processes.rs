@@ -52,6 +52,11 @@ impl BenchProcess {
         Ok(BenchProcess { process, rt_line })
     }
 
+    /// Sends `signal` to it (SIGSTOP and SIGCONT around the other windows of `--windows`).
+    pub(super) fn signal(&mut self, signal: libc::c_int) -> Result<(), onav_proc::SignalError> {
+        self.process.signal(signal)
+    }
+
     /// The ordered stop: SIGINT, up to `timeout` for the exit, then SIGKILL.
     pub(super) fn stop(mut self, timeout: Duration) {
         let _ = self.process.stop(timeout);

@@ -12,8 +12,10 @@ use crate::play::PlayStats;
 use crate::plot::{latency_plot, timeline_plot, Series, BASELINE, CYCLICTEST, LOOP, OTHER};
 use crate::stats::{hgrm, percentile_curve, ratio, Summary};
 
+use super::machine::Machine;
 use super::measure::{Baseline, LoopMeasures};
 use super::options::BenchOptions;
+use super::windows::Windows;
 use super::BenchError;
 
 /// Which real-time settings took effect, as reported.
@@ -182,6 +184,12 @@ pub struct BenchReport {
     /// The trial file was read to its end magic (false: an unfinished file whose closed chunks
     /// were played, or `--duration` stopped before the end).
     pub trial_complete: bool,
+    /// The machine the bench ran on.
+    pub machine: Machine,
+    /// `--windows`: the interleaved rounds and each ratio's interval across them (absent when
+    /// the three ran one after another).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub windows: Option<Windows>,
 }
 
 /// Everything the measurement keeps besides the report (for the plots and .hgrm files).
@@ -218,6 +226,8 @@ pub(super) struct Measured {
     pub(super) with_logger: bool,
     /// What the `--with-view` client received (None without).
     pub(super) view_client: Option<Result<onav_view::client::Received, String>>,
+    pub(super) machine: Machine,
+    pub(super) windows: Option<Windows>,
 }
 
 impl Measured {
@@ -234,13 +244,14 @@ impl Measured {
             rt_line,
             with_logger,
             view_client,
+            machine,
+            windows,
         } = self;
         let lat = Summary::of(&measures.lateness);
         let base_s = Summary::of(&baseline.lateness);
         let ct_s = ct.as_ref().map(Summary::of);
-        let (first_t, last_t) = (measures.first, measures.last);
         let drops_detail = Drops {
-            input_gaps: last_t.input_gaps.saturating_sub(first_t.input_gaps),
+            input_gaps: measures.input_gaps,
             cmd_gaps,
             timing_gaps,
         };
@@ -264,7 +275,7 @@ impl Measured {
             jitter_ratio_p999: ratio(lat.p999, base_s.p999),
             cyclictest_ratio_p99: ct_s.and_then(|c| ratio(lat.p99, c.p99)),
             cyclictest_ratio_p999: ct_s.and_then(|c| ratio(lat.p999, c.p999)),
-            overruns: last_t.overruns.saturating_sub(first_t.overruns),
+            overruns: measures.overruns,
             drops: drops_detail.input_gaps + drops_detail.cmd_gaps + drops_detail.timing_gaps,
             drops_detail,
             settings: rt_line.map(|l| Settings::parse(&l, &options.rt())),
@@ -274,6 +285,8 @@ impl Measured {
             looped: options.looped,
             with_logger,
             view_client: view_client.map(|r| r.map(|got| got.messages)),
+            machine,
+            windows,
         };
         let mut histograms = vec![
             ("hop", measures.hop),
@@ -414,6 +427,22 @@ pub fn summary_table(report: &BenchReport) -> String {
         report.overruns,
         report.drops
     ));
+    if let Some(w) = &report.windows {
+        let iv = |i: &Option<super::machine::Interval>| {
+            i.as_ref().map_or("n/a".to_owned(), ToString::to_string)
+        };
+        out.push_str(&format!(
+            "interleaved, {} rounds of {} s windows: per-round ratio to baseline p99 {}, p99.9 {}; \
+             to cyclictest p99 {}, p99.9 {}\n",
+            w.rounds.len(),
+            w.window_s,
+            iv(&w.ratio_p99),
+            iv(&w.ratio_p999),
+            iv(&w.cyclictest_ratio_p99),
+            iv(&w.cyclictest_ratio_p999)
+        ));
+    }
+    out.push_str(&format!("{}\n", report.machine));
     if let Some(s) = &report.settings {
         out.push_str(&format!("loop {}\n", s.line));
     }
