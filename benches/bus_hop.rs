@@ -19,6 +19,11 @@
 //!   baseline for the stack's wake-up service;
 //! - `bare_notify_copy`: `bare_notify` plus copying the payload out of the sample, as
 //!   [`Subscriber::try_recv`] returns it by value: the stack's work done by hand;
+//! - `stack_loan` / `bare_loan`: the zero-copy contract (ingest's path to the loop and the
+//!   logger): [`Publisher::loan`], the message written in place, `Loan::send` (seq, stamp,
+//!   send, notify), [`Subscriber::try_recv_ref`] reading the sample in place; against bare
+//!   iceoryx2's own `loan` (default-initialised, as the stack's), the same write, send, notify,
+//!   receive and read in place. The figure of issue 13: within 1.1x;
 //! - `stack_latest20` / `bare_latest20`: bursts of 20 messages then one read of the newest
 //!   (a 100 Hz loop reading a 2 kHz mocap stream): the stack's [`Subscriber::latest`] against a
 //!   bare drain that copies out only the newest sample (both with the notify), per message.
@@ -179,6 +184,19 @@ impl<T: Payload> Bare<T> {
         sample.send().expect("bare send");
     }
 
+    /// The zero-copy contract by hand: iceoryx2's own `loan` (the sample default-initialised,
+    /// as `onav_bus`'s `Publisher::loan`), the message written in place, send, notify.
+    #[inline(always)]
+    fn send_loaned(&self, value: &T)
+    where
+        T: Default,
+    {
+        let mut sample = self.publisher.loan().expect("bare loan");
+        *sample.payload_mut() = *value;
+        sample.send().expect("bare send");
+        let _ = self.notifier.notify();
+    }
+
     /// Receives the sample just sent and reads its seq in place (zero copy).
     #[inline(always)]
     fn receive_in_place(&self) -> u64 {
@@ -227,10 +245,12 @@ enum Variant {
     BareNotify,
     BareNotifyCopy,
     BareLatest20,
+    StackLoan,
+    BareLoan,
 }
 
 impl Variant {
-    const ALL: [Variant; 7] = [
+    const ALL: [Variant; 9] = [
         Variant::Stack,
         Variant::StackLatest,
         Variant::StackLatest20,
@@ -238,6 +258,8 @@ impl Variant {
         Variant::BareNotify,
         Variant::BareNotifyCopy,
         Variant::BareLatest20,
+        Variant::StackLoan,
+        Variant::BareLoan,
     ];
 
     fn name(self) -> &'static str {
@@ -249,19 +271,21 @@ impl Variant {
             Variant::BareNotify => "bare_notify",
             Variant::BareNotifyCopy => "bare_notify_copy",
             Variant::BareLatest20 => "bare_latest20",
+            Variant::StackLoan => "stack_loan",
+            Variant::BareLoan => "bare_loan",
         }
     }
 }
 
 /// Both sides of one payload type, open at once, and the message they send.
-struct Hop<T: Payload> {
+struct Hop<T: Payload + Default> {
     stack: Stack<T>,
     bare: Bare<T>,
     msg: T,
     bare_seq: u64,
 }
 
-impl<T: Payload> Hop<T> {
+impl<T: Payload + Default> Hop<T> {
     fn open(value: T) -> Hop<T> {
         Hop {
             stack: Stack::open("bench_stack"),
@@ -339,6 +363,27 @@ impl<T: Payload> Hop<T> {
                     black_box(&value);
                 }
             }
+            Variant::StackLoan => {
+                for _ in 0..iters {
+                    let mut loan = self.stack.publisher.loan().expect("stack loan");
+                    *loan = self.msg;
+                    loan.send().expect("stack send");
+                    let sample = self
+                        .stack
+                        .subscriber
+                        .try_recv_ref()
+                        .expect("stack receive")
+                        .expect("a sample is pending");
+                    black_box(sample.seq());
+                }
+            }
+            Variant::BareLoan => {
+                for _ in 0..iters {
+                    self.next_bare();
+                    self.bare.send_loaned(&self.msg);
+                    black_box(self.bare.receive_in_place());
+                }
+            }
             Variant::BareLatest20 => {
                 for _ in 0..iters.div_ceil(BURST) {
                     for _ in 0..BURST {
@@ -361,7 +406,7 @@ impl<T: Payload> Hop<T> {
 }
 
 /// Benchmarks every variant for one payload type, under `bus_hop/<variant>/<label>`.
-fn bench_payload<T: Payload>(c: &mut Criterion, hop: &mut Hop<T>, label: &str) {
+fn bench_payload<T: Payload + Default>(c: &mut Criterion, hop: &mut Hop<T>, label: &str) {
     let mut group = c.benchmark_group(GROUP);
     for variant in Variant::ALL {
         group.bench_function(BenchmarkId::new(variant.name(), label), |b| {
@@ -398,7 +443,7 @@ struct PairedFigure {
 /// Every variant in turn, [`PAIRED_ROUNDS`] times (the order rotating each round), so that
 /// load changes on a shared machine hit all alike. Returns per variant the median ns per
 /// message and, against `bare` and `bare_notify`, the median of the same-round ratios.
-fn paired<T: Payload>(hop: &mut Hop<T>) -> Vec<PairedFigure> {
+fn paired<T: Payload + Default>(hop: &mut Hop<T>) -> Vec<PairedFigure> {
     let n = Variant::ALL.len();
     for variant in Variant::ALL {
         hop.run(variant, PAIRED_MESSAGES);
@@ -443,7 +488,12 @@ fn ratio_of(a: Option<f64>, b: Option<f64>) -> Option<f64> {
 }
 
 /// The comparisons reported: (name, numerator, denominator).
-const COMPARISONS: [(&str, Variant, Variant); 4] = [
+const COMPARISONS: [(&str, Variant, Variant); 5] = [
+    (
+        "stack_loan_over_bare_loan",
+        Variant::StackLoan,
+        Variant::BareLoan,
+    ),
     ("stack_over_bare", Variant::Stack, Variant::Bare),
     (
         "stack_over_bare_notify",

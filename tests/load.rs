@@ -10,7 +10,10 @@
 //! ONAV_LOAD_S=600 ONAV_LOAD_FIFO=80 cargo test --release -p onav --test load -- --nocapture
 //! ```
 //!
-//! (`ONAV_LOAD_FIFO=80` runs the loop at SCHED_FIFO 80, as in the lab; it needs root.)
+//! (`ONAV_LOAD_FIFO=80` runs the loop at SCHED_FIFO 80 and ingest at 79 (`[ingest.rt]`), as in
+//! the lab; it needs root. Ingest's socket asks for `rcvbuf_bytes` = `ONAV_LOAD_RCVBUF`, default
+//! 4 MiB. Datagrams lost at the socket are the kernel's own count for ingest's socket, which
+//! ingest reads at its end: `socket_drops` in its stats line.)
 //!
 //! The test asserts what must hold whatever the machine: every datagram parsed, every frame
 //! ingest published (by its own count) accounted for in the log (written or counted as
@@ -48,10 +51,26 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
         .ok()
         .map_or(String::new(), |p| format!("[rt]\nfifo_priority = {p}\n"));
     let loop_cfg = write_file(dir.path(), "loop.toml", &loop_toml(1000.0, &rt));
+    // Ingest's socket buffer (ONAV_LOAD_RCVBUF bytes, default 4 MiB: about a second of this
+    // stream) and, with ONAV_LOAD_FIFO=P, ingest at SCHED_FIFO P-1 (just under the loop).
+    let rcvbuf: usize = std::env::var("ONAV_LOAD_RCVBUF")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4 << 20);
+    let ingest_rt = std::env::var("ONAV_LOAD_FIFO")
+        .ok()
+        .and_then(|p| p.parse::<i32>().ok())
+        .map_or(String::new(), |p| {
+            format!("[rt]\nfifo_priority = {}\n", (p - 1).max(1))
+        });
     let ingest_cfg = write_file(
         dir.path(),
         "ingest.toml",
-        &ingest_toml(port, &names, &format!("buffer_size = {BUFFER}\n")),
+        &ingest_toml(
+            port,
+            &names,
+            &format!("buffer_size = {BUFFER}\nrcvbuf_bytes = {rcvbuf}\n{ingest_rt}"),
+        ),
     );
     let out = dir.path().join("trials");
     let mut logger = Proc::spawn(
@@ -156,12 +175,27 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
     let timing_dropped = count("/onav/control/timing", "drops");
     let state_dropped = count("/onav/control/state", "drops");
     let kernel_lost = sent.saturating_sub(datagrams);
+    // The kernel's own count of datagrams dropped on ingest's socket (its receive buffer full),
+    // read by ingest from /proc/net/udp at its end: what was sent is what ingest read, what the
+    // kernel dropped, and what was still queued when ingest stopped.
+    let socket_drops = field(&stats, "socket_drops").expect("socket_drops");
+    assert!(
+        datagrams + socket_drops <= sent,
+        "read {datagrams} + dropped {socket_drops} > sent {sent}"
+    );
+    let rcvbuf_line = ingest
+        .stderr()
+        .all()
+        .into_iter()
+        .find(|l| l.contains("rcvbuf requested"))
+        .unwrap_or_default();
     eprintln!(
         "load {seconds} s: {sent} datagrams sent at {MOCAP_HZ} Hz x {BODIES} bodies, {datagrams} read by ingest \
-         ({kernel_lost} lost in the kernel), {} frames in the log ({frames_dropped} dropped); \
+         ({kernel_lost} not read: {socket_drops} dropped at the socket by the kernel's count), \
+         {} frames in the log ({frames_dropped} dropped); \
          loop {ticks} ticks at 1 kHz, {overruns} overruns; log drops: cmd {cmd_dropped}, state {state_dropped}, \
          timing {timing_dropped}; queue: {queue_warnings:?}; input gaps at the loop {}; \
-         {first_seq} frames published before the logger first looked",
+         {first_seq} frames published before the logger first looked\n{rcvbuf_line}",
         trial.frames.len(),
         last_timing.input_gaps
     );
@@ -180,6 +214,10 @@ fn ingest_at_2_khz_with_32_bodies_into_the_loop_at_1_khz_with_the_logger_on() {
             assert_eq!(count(c.topic(), "drops"), 0, "{} drops", c.topic());
         }
         assert!(queue_warnings.is_empty(), "{queue_warnings:?}");
+        assert_eq!(
+            socket_drops, 0,
+            "datagrams the kernel dropped at ingest's socket"
+        );
         assert_eq!(kernel_lost, 0, "datagrams lost before ingest read them");
     }
 }

@@ -77,7 +77,7 @@ fn the_frame_ingest_parses_is_the_frame_the_law_and_the_logger_read_no_copy() {
         );
         // Each stage that reads the frame somewhere other than where ingest wrote it copied it.
         copies += u32::from(at_law != sent.written_at as usize);
-        copies += u32::from(&*at_logger as *const MocapFrame != sent.written_at);
+        copies += u32::from(!std::ptr::eq(&*at_logger, sent.written_at));
     }
     assert_eq!(
         copies, 0,

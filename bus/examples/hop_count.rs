@@ -11,7 +11,10 @@
 //! `bare_notify` (plus one event notify), `bare_notify_copy` (plus copying the payload out),
 //! `bare_contract` (`bare_notify_copy` plus the publish stamp: by hand, everything the bus
 //! contract asks of a hop), `bare_latest20` (20 sends with notify, then a drain keeping the
-//! newest sample, copied out once). Payloads: `mocap` (32 bodies) or `cmd`. It also prints the
+//! newest sample, copied out once), `stack_loan` (`Publisher::loan`, the message written in
+//! place, `Loan::send`, `try_recv_ref` reading seq in place: the zero-copy contract) and
+//! `bare_loan` (iceoryx2's own `loan`, the same write, send, notify, receive, seq read in
+//! place). Payloads: `mocap` (32 bodies) or `cmd`. It also prints the
 //! wall-clock ns per message (a noisy figure on a shared VM; compare variants run back to
 //! back).
 
@@ -125,7 +128,11 @@ impl<T: Payload> Bare<T> {
 }
 
 /// Opens both sides, runs `n` messages of `variant` with payload `msg`, reports.
-fn run<T: Payload>(variant: &str, n: u64, msg: T) -> Result<(), Box<dyn std::error::Error>> {
+fn run<T: Payload + Default>(
+    variant: &str,
+    n: u64,
+    msg: T,
+) -> Result<(), Box<dyn std::error::Error>> {
     let bus = Bus::open_with_prefix("hop_count_stack", &unique_prefix("stack"))?;
     let mut publisher: Publisher<T> = bus.publisher()?;
     let mut subscriber: Subscriber<T> = bus.subscriber()?;
@@ -147,7 +154,7 @@ fn run<T: Payload>(variant: &str, n: u64, msg: T) -> Result<(), Box<dyn std::err
 /// The measured part: `n` messages of `variant` and nothing else (callgrind's
 /// `--toggle-collect='hop_count::hops*'` counts this function alone).
 #[inline(never)]
-fn hops<T: Payload>(
+fn hops<T: Payload + Default>(
     variant: &str,
     n: u64,
     mut msg: T,
@@ -244,6 +251,28 @@ fn hops<T: Payload>(
                 if let Some(sample) = bare.subscriber.receive()? {
                     let value: T = *sample.payload();
                     black_box(&value);
+                }
+            }
+        }
+        "stack_loan" => {
+            for _ in 0..n {
+                let mut loan = publisher.loan()?;
+                *loan = msg;
+                loan.send()?;
+                if let Some(sample) = subscriber.try_recv_ref()? {
+                    black_box(sample.seq());
+                }
+            }
+        }
+        "bare_loan" => {
+            for _ in 0..n {
+                bare_next(&mut msg);
+                let mut sample = bare.publisher.loan()?;
+                *sample.payload_mut() = msg;
+                sample.send()?;
+                let _ = bare.notifier.notify();
+                if let Some(sample) = bare.subscriber.receive()? {
+                    black_box(sample.payload().seq());
                 }
             }
         }

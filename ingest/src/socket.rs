@@ -181,6 +181,7 @@ pub fn socket_drops(fd: BorrowedFd<'_>) -> io::Result<u64> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // Tests may unwrap (shop rule).
 mod tests {
     use super::*;
     use std::net::UdpSocket;

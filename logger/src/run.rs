@@ -145,18 +145,20 @@ struct Subscribers {
     events: Subscriber<onav_bus::TrialEvent>,
 }
 
-/// Takes every pending sample of one subscriber into the queue (each copied out of shared
-/// memory once, into `value`, then wrapped into the queue).
-fn drain_one<T: Payload + Default>(
+/// Takes every pending sample of one subscriber into the queue: each read in place in shared
+/// memory and copied once, straight into its queue entry. That one copy is the queue's: the
+/// write thread encodes at its own pace, and a subscriber may borrow only two samples at once
+/// (nor can a borrowed sample cross threads), so the sample goes back to its publisher here.
+fn drain_one<T: Payload>(
     sub: &mut Subscriber<T>,
     wrap: fn(T) -> Sample,
     tx: &Sender<Sample>,
     queue_drops: &mut [u64; Channel::COUNT],
 ) -> Result<(), BusError> {
     sub.take_notifications()?;
-    let mut value = T::default();
-    while sub.try_recv_into(&mut value)? {
-        let sample = wrap(value);
+    while let Some(received) = sub.try_recv_ref()? {
+        let sample = wrap(*received);
+        drop(received);
         if let Err(TrySendError::Full(s) | TrySendError::Disconnected(s)) = tx.try_send(sample) {
             queue_drops[s.channel().index()] += 1;
         }
