@@ -495,6 +495,16 @@ fn every_bounded_field_of_the_stack_file_is_refused_by_the_launcher_by_name() {
             "/nonexistent/trial.mcap",
         ),
         case(
+            "view field bound",
+            format!("name = \"t\"\n{lp}{ingest}[view]\nclient_queue = 0\n"),
+            "view.client_queue",
+        ),
+        case(
+            "view bind not an address",
+            format!("name = \"t\"\n{lp}{ingest}[view]\nbind = \"everywhere\"\n"),
+            "view.bind",
+        ),
+        case(
             "duration negative",
             format!("name = \"t\"\n{lp}{ingest}"),
             "--duration",
@@ -568,8 +578,8 @@ fn every_shipped_stack_and_each_of_its_tables_passes_check_with_no_bus_and_no_fi
             ran.stdout
         );
         assert!(
-            ran.stdout
-                .contains("[launcher] tables checked: logger, loop"),
+            ran.stdout.contains("[launcher] tables checked: logger, ")
+                && ran.stdout.contains(", loop"),
             "{stack}: {}",
             ran.stdout
         );

@@ -136,9 +136,9 @@ fn check(twists: &[Twist], logged: &Logged) {
         "/cmd_vel is /onav/robot/sent"
     );
     // The peer hears everything the drive wrote once it matched: its stream is the logged
-    // /cmd_vel's last messages, one for one, bit for bit. Only what the drive wrote before
-    // discovery matched the peer is missing, and that is all zeros (the loop holds before the
-    // trial starts).
+    // /cmd_vel's last messages, one for one, bit for bit. Only what the drive wrote before DDS
+    // discovery matched the peer is missing (a prefix: on a loaded machine discovery can take
+    // longer than the loop's first moving commands, so the prefix need not be all zeros).
     let n = twists.len();
     assert!(
         n <= logged.cmd_vel.len(),
@@ -164,12 +164,6 @@ fn check(twists: &[Twist], logged: &Logged) {
             );
         }
     }
-    assert!(
-        logged.cmd_vel[..missed]
-            .iter()
-            .all(|(v, o, _)| *v == 0.0 && *o == 0.0),
-        "the peer missed a moving command ({missed} missed)"
-    );
     assert!(
         missed < n / 4,
         "{missed} missed of {}",

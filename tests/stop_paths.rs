@@ -497,8 +497,8 @@ fn number(v: &Value) -> f64 {
     }
 }
 
-/// What the log must show: commands that drove, the last one zero, a Stop of the loop's as the
-/// last event. Returns a line saying what it showed.
+/// What the log must show: commands that drove, the last one zero (the loop's and what the robot
+/// was sent), a Stop of the loop's as its last event (only the actuator's note after it). Returns a line saying what it showed.
 fn check_log(report: &Value, what: &str) -> String {
     let channels = &report["channels"];
     let cmds = channels["/onav/robot/cmd"]["messages"]
@@ -519,12 +519,32 @@ fn check_log(report: &Value, what: &str) -> String {
     let events = channels["/onav/trial/events"]["messages"]
         .as_array()
         .unwrap_or_else(|| panic!("{what}: no /onav/trial/events"));
-    let stop = events.last().expect("an event");
-    assert_eq!(
-        stop["kind"].as_u64(),
-        Some(4),
-        "{what}: the last event is not the Stop: {events:?}"
-    );
+    // The loop's Stop is the last word of the loop; after it only the actuator may speak (the
+    // drive's note that it sent zero on shutdown: the file stays open for it).
+    let at = events
+        .iter()
+        .rposition(|e| e["kind"].as_u64() == Some(4) && e["origin"].as_u64() == Some(0))
+        .unwrap_or_else(|| panic!("{what}: no Stop of the loop's in the events: {events:?}"));
+    let stop = &events[at];
+    for later in &events[at + 1..] {
+        assert!(
+            later["kind"].as_u64() == Some(5) && matches!(later["origin"].as_u64(), Some(2 | 6)),
+            "{what}: an event after the loop's Stop that is not the actuator's note: {later}"
+        );
+    }
+    // What the robot was sent last (`/cmd_vel`, from the actuator's SentCommand) is zero too.
+    if let Some(sent) = channels["/cmd_vel"]["messages"].as_array() {
+        if let Some(last_sent) = sent.last() {
+            assert_eq!(
+                (
+                    number(&last_sent["linear"]["x"]),
+                    number(&last_sent["angular"]["z"])
+                ),
+                (0.0, 0.0),
+                "{what}: the last /cmd_vel in the log is not zero: {last_sent}"
+            );
+        }
+    }
     let reason: Vec<u8> = stop["reason"]
         .as_array()
         .map(|b| {
@@ -600,7 +620,7 @@ fn drill(path: StopPath, ros2: bool) {
     let expected: &[&str] = if ros2 {
         &["logger", "loop", "drive", "ingest", "sim"]
     } else {
-        &["logger", "loop", "ingest", "sim"]
+        &["logger", "view", "loop", "ingest", "sim"]
     };
     assert_eq!(names, expected, "{what}: the processes started");
     // Each in a process group of its own: neither a terminal's Ctrl-C nor a group's SIGTERM
@@ -709,7 +729,7 @@ fn drill(path: StopPath, ros2: bool) {
         let in_order: &[&str] = if ros2 {
             &["loop", "ingest", "sim", "drive", "logger"]
         } else {
-            &["loop", "ingest", "sim", "logger"]
+            &["loop", "ingest", "sim", "view", "logger"]
         };
         assert_eq!(
             order,

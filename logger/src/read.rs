@@ -1200,8 +1200,10 @@ mod tests {
         assert!(recovery.complete);
         assert_eq!(recovery.counts[Channel::Tf.index()], 50);
         assert_eq!(recovery.counts[Channel::CmdVel.index()], 50);
+        assert_eq!(recovery.counts[Channel::Goal.index()], 50);
         assert_eq!(recovery.counts[Channel::ControlTiming.index()], 50);
-        assert_eq!(recovery.messages(), 350);
+        // 50 each of frames, /tf, commands, sent commands, /cmd_vel, states, goals, timings.
+        assert_eq!(recovery.messages(), 400);
         assert_eq!(reader.metadata()["onav_counts"]["/tf.written"], "50");
         // The derived channels' chunks were counted from their indexes, never opened.
         let (skipped, opened) = reader.chunks_skipped_opened();
@@ -1210,7 +1212,7 @@ mod tests {
             "{skipped} skipped, {opened} opened"
         );
         let mut all = TrialReader::open(&path, Select::ALL).unwrap();
-        assert_eq!(all.by_ref().count(), 350);
+        assert_eq!(all.by_ref().count(), 400);
         assert_eq!(all.chunks_skipped_opened(), (0, skipped + opened));
         assert_eq!(all.recovery().counts, recovery.counts);
         // Samples: the payloads, in file order.

@@ -805,9 +805,11 @@ mod tests {
         assert_eq!(first.channel, Channel::MocapFrames);
         assert_eq!(first.log_time, wall(sample_frame(0).publish_time_ns));
         assert_eq!(first.publish_time, first.log_time);
-        assert_eq!(reader.by_ref().count(), 50 * 7 + 1 - 1);
+        // Eight channels of 50 (frames, /tf, commands, sent commands, /cmd_vel, states, goals,
+        // timings) and one event, the first message taken above.
+        assert_eq!(reader.by_ref().count(), 50 * 8 + 1 - 1);
         assert!(reader.recovery().complete);
-        assert_eq!(reader.recovery().messages(), 351);
+        assert_eq!(reader.recovery().messages(), 401);
     }
 
     #[test]
@@ -867,7 +869,8 @@ mod tests {
         let got = TrialReader::new(&bytes[..], Select::ALL)
             .filter_map(Result::ok)
             .count();
-        assert_eq!(got, 2);
+        // Two states and their goals.
+        assert_eq!(got, 4);
         w.finish().unwrap();
     }
 

@@ -50,11 +50,11 @@ fn a_finished_file_reads_the_same_streamed_whole_and_by_its_head() {
     let recovery = reader.recovery().clone();
     assert!(recovery.complete, "{recovery}");
     assert_eq!(recovery.error, None);
-    assert_eq!(streamed.len(), 700);
-    assert_eq!(recovery.to_string(), "read 700 messages (file complete)");
+    assert_eq!(streamed.len(), 800);
+    assert_eq!(recovery.to_string(), "read 800 messages (file complete)");
     let trial = read_trial(&path).unwrap();
     assert!(trial.complete);
-    assert_eq!(trial.messages(), 700);
+    assert_eq!(trial.messages(), 800);
     assert_eq!(trial.sent[42], sent(42));
     assert_eq!(trial.states[42], state(42));
     assert_eq!(trial.frames[99], frame(99));

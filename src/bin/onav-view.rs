@@ -5,7 +5,8 @@
 //! listens; `VIEW client ADDR connected` for each client; on SIGINT/SIGTERM it stops and prints
 //! one `VIEW <topic> served=N capped=N bus_gaps=N` line per channel and one `VIEW client ADDR
 //! sent=N dropped=N` line per client (data frames written to it, and dropped from its queue
-//! because it fell behind). Exit code 0, or 1 if it could not start.
+//! because it fell behind). SIGHUP stops it too. Exit code 0, 1 if it could not start, 2 a
+//! refused table (named on stderr); `--check` only validates (prints `ok`).
 //!
 //! `--config FILE` reads the `[view]` table (`onav_view::ViewTable`, documented in its crate
 //! docs); `--bind` and `--port` override its keys.
@@ -15,6 +16,7 @@ use clap::Parser;
 use onav_view::{run, ViewConfig, ViewEvent, ViewTable};
 use std::io::Write;
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
@@ -33,30 +35,64 @@ struct Args {
     /// TCP port [table: port, default 8765; 0: any free port].
     #[arg(long)]
     port: Option<u16>,
+    /// Only validate the table and flags: print `ok` (exit 0) or the refusal naming the field
+    /// (exit 2); no bus, no socket.
+    #[arg(long)]
+    check: bool,
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
+        // A closed stderr (the launcher gone) must not panic the process in the middle of its
+        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
+        .log_internal_errors(false)
         .init();
     let args = Args::parse();
+    let table = match checked(&args) {
+        Ok(table) => table,
+        Err(e) => {
+            let _ = writeln!(std::io::stderr(), "onav-view: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    if args.check {
+        println!("ok");
+        return ExitCode::SUCCESS;
+    }
+    match serve(table) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let _ = writeln!(std::io::stderr(), "onav-view: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The `[view]` table with the flags applied, validated.
+fn checked(args: &Args) -> anyhow::Result<ViewTable> {
     let mut table = match &args.config {
         Some(path) => ViewTable::load(path)?,
         None => ViewTable::default(),
     };
-    if let Some(bind) = args.bind {
-        table.bind = bind;
+    if let Some(bind) = &args.bind {
+        table.bind = bind.clone();
     }
     if let Some(port) = args.port {
         table.port = port;
     }
     table.validate()?;
+    Ok(table)
+}
+
+fn serve(table: ViewTable) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
+    // ctrlc's `termination` feature: SIGINT, SIGTERM and SIGHUP each stop the viewer.
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
         .context("installing the signal handler")?;
     let report = run(&ViewConfig::new(table), &stop, |event| {
@@ -72,6 +108,7 @@ fn main() -> anyhow::Result<()> {
         }
         let _ = out.flush();
     })?;
+    // The launcher may be gone (its pipe closed): a failed write changes nothing.
     let mut out = std::io::stdout().lock();
     for line in report.lines() {
         let _ = writeln!(out, "{line}");
