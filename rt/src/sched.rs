@@ -191,6 +191,12 @@ pub struct RtSettings {
     /// Pin the thread to this CPU; unset: any CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
+    /// Hold a PM QoS request for at most this CPU wake-up latency, us (`/dev/cpu_dma_latency`,
+    /// as `cyclictest` does by default): 0 keeps idle CPUs polling rather than halting, which
+    /// on a VM saves the hypervisor exit a halted vCPU costs to wake (tens of us). Held until
+    /// the process exits; the request is system-wide while held. Unset: no request.
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 /// A refused [`RtSettings`] value.
@@ -280,6 +286,10 @@ pub struct RtReport {
     pub cpu: Option<usize>,
     /// `PR_SET_TIMERSLACK` 1 ns (always requested).
     pub timer_slack: SettingOutcome,
+    /// The PM QoS wake-up latency request (`/dev/cpu_dma_latency`).
+    pub cpu_dma_latency: SettingOutcome,
+    /// The latency asked for, us, if any.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 impl fmt::Display for RtReport {
@@ -293,7 +303,34 @@ impl fmt::Display for RtReport {
             Some(c) => write!(f, ", cpu {c} {}", self.affinity)?,
             None => write!(f, ", cpu any")?,
         }
-        write!(f, ", timer slack 1 ns {}", self.timer_slack)
+        write!(f, ", timer slack 1 ns {}", self.timer_slack)?;
+        match self.cpu_dma_latency_us {
+            Some(us) => write!(f, ", dma latency {us} us {}", self.cpu_dma_latency),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The process's PM QoS request, held open (the request lasts while the file is open).
+static PM_QOS: std::sync::Mutex<Option<std::fs::File>> = std::sync::Mutex::new(None);
+
+/// Holds `/dev/cpu_dma_latency` at `us` for the rest of the process (a later call replaces the
+/// request).
+fn hold_cpu_dma_latency(us: u32) -> SettingOutcome {
+    use std::io::Write as _;
+    let value = i32::try_from(us).unwrap_or(i32::MAX).to_ne_bytes();
+    let opened = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .and_then(|mut file| file.write_all(&value).map(|()| file));
+    match opened {
+        Ok(file) => {
+            if let Ok(mut held) = PM_QOS.lock() {
+                *held = Some(file);
+            }
+            SettingOutcome::Applied
+        }
+        Err(e) => SettingOutcome::Refused(e.to_string()),
     }
 }
 
@@ -344,6 +381,11 @@ pub fn apply_rt_settings(settings: &RtSettings) -> RtReport {
         None => SettingOutcome::NotRequested,
     };
 
+    let cpu_dma_latency = match settings.cpu_dma_latency_us {
+        Some(us) => hold_cpu_dma_latency(us),
+        None => SettingOutcome::NotRequested,
+    };
+
     RtReport {
         fifo,
         fifo_priority: settings.fifo_priority,
@@ -351,6 +393,8 @@ pub fn apply_rt_settings(settings: &RtSettings) -> RtReport {
         affinity,
         cpu: settings.cpu,
         timer_slack,
+        cpu_dma_latency,
+        cpu_dma_latency_us: settings.cpu_dma_latency_us,
     }
 }
 
@@ -473,9 +517,8 @@ mod tests {
         let cpu = *allowed_cpus().unwrap().last().unwrap();
         let report = std::thread::spawn(move || {
             apply_rt_settings(&RtSettings {
-                fifo_priority: None,
-                mlockall: false,
                 cpu: Some(cpu),
+                ..RtSettings::default()
             })
         })
         .join()
@@ -496,6 +539,26 @@ mod tests {
             let einval = std::io::Error::from_raw_os_error(libc::EINVAL).to_string();
             assert_eq!(report.affinity, SettingOutcome::Refused(einval), "{report}");
         }
+    }
+
+    #[test]
+    fn the_wake_up_latency_request_is_reported_held_or_refused() {
+        let report = apply_rt_settings(&RtSettings {
+            cpu_dma_latency_us: Some(0),
+            ..RtSettings::default()
+        });
+        let line = report.to_string();
+        assert!(line.contains("dma latency 0 us"), "{line}");
+        // Root may hold it; anyone else is refused by the device's permissions, and says so.
+        match &report.cpu_dma_latency {
+            SettingOutcome::Applied => {
+                assert!(PM_QOS.lock().unwrap().is_some(), "held while the process runs")
+            }
+            SettingOutcome::Refused(e) => assert!(line.contains(e.as_str()), "{line}"),
+            SettingOutcome::NotRequested => panic!("asked for: {line}"),
+        }
+        let none = apply_rt_settings(&RtSettings::default());
+        assert!(!none.to_string().contains("dma latency"));
     }
 
     #[test]

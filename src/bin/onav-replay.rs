@@ -150,6 +150,11 @@ enum Cmd {
         /// Length of each window, s.
         #[arg(long, default_value_t = 1.0)]
         window_s: f64,
+        /// Hold a PM QoS wake-up latency request (/dev/cpu_dma_latency, us) in the loop and the
+        /// bench's baseline and bare threads, as cyclictest does (0: idle CPUs poll rather than
+        /// halt). System-wide while held.
+        #[arg(long, value_name = "US")]
+        cpu_dma_latency: Option<u32>,
     },
     /// Recompute every logged tick from the frame it used and compare with the log, bit for bit.
     /// With --set: a what-if instead, the logged humans open loop and the robot closed loop
@@ -348,6 +353,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             mode,
             windows,
             window_s,
+            cpu_dma_latency,
         } => {
             let mut options = BenchOptions::new(trial, out);
             options.rate_hz = rate_hz;
@@ -364,6 +370,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             options.with_logger = with_logger;
             options.windows = windows;
             options.window_s = window_s;
+            options.cpu_dma_latency_us = cpu_dma_latency;
             if !(window_s.is_finite() && window_s > 0.0) {
                 anyhow::bail!("--window-s must be a positive number of seconds, got {window_s}");
             }

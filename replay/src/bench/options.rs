@@ -46,6 +46,10 @@ pub struct BenchOptions {
     pub with_view: bool,
     /// Bounded waits (READY, warm-up, the loop's exit).
     pub timeout: Duration,
+    /// A PM QoS wake-up latency request (`/dev/cpu_dma_latency`, us) for the loop, the bench's
+    /// baseline and bare threads (cyclictest makes its own, 0 by default; see
+    /// [`RtSettings::cpu_dma_latency_us`]).
+    pub cpu_dma_latency_us: Option<u32>,
     /// Interleaved rounds (0: one run of each, one after another). Periodic: each round is a
     /// window of the loop, one of the bare timer and one of cyclictest (the loop stopped with
     /// SIGSTOP outside its own), in rotating order; frame-triggered: a window of the loop and
@@ -79,6 +83,7 @@ impl BenchOptions {
             with_logger: false,
             with_view: false,
             timeout: Duration::from_secs(20),
+            cpu_dma_latency_us: None,
             windows: 0,
             window_s: 1.0,
             frame_triggered: false,
@@ -91,6 +96,7 @@ impl BenchOptions {
             fifo_priority: self.fifo,
             mlockall: self.mlockall,
             cpu: self.cpu,
+            cpu_dma_latency_us: self.cpu_dma_latency_us,
         }
     }
 }
@@ -120,6 +126,9 @@ pub fn bench_loop_table(
         rt.insert("cpu".into(), toml::Value::Integer(c as i64));
     }
     rt.insert("mlockall".into(), toml::Value::Boolean(options.mlockall));
+    if let Some(us) = options.cpu_dma_latency_us {
+        rt.insert("cpu_dma_latency_us".into(), toml::Value::Integer(us.into()));
+    }
     table.insert("rt".into(), toml::Value::Table(rt));
     let mode = if options.frame_triggered {
         "frame-triggered"

@@ -33,6 +33,8 @@ pub struct Settings {
     pub cpu: Option<usize>,
     /// Timer slack 1 ns.
     pub slack: String,
+    /// The PM QoS wake-up latency request: `ok`, `off` or `refused (...)`.
+    pub dma_latency: String,
     /// The report line as printed.
     pub line: String,
 }
@@ -48,6 +50,7 @@ impl Settings {
             affinity: s(&report.affinity),
             cpu: report.cpu,
             slack: s(&report.timer_slack),
+            dma_latency: s(&report.cpu_dma_latency),
             line: report.to_string(),
         }
     }
@@ -59,6 +62,7 @@ impl Settings {
             fifo_priority: asked.fifo_priority,
             cpu: asked.cpu,
             line: line.trim().to_owned(),
+            dma_latency: "off".to_owned(),
             ..Settings::default()
         };
         for part in split_top(body) {
@@ -86,6 +90,8 @@ impl Settings {
                 };
             } else if let Some(rest) = part.strip_prefix("timer slack 1 ns") {
                 out.slack = outcome(rest);
+            } else if let Some(rest) = part.strip_prefix("dma latency") {
+                out.dma_latency = outcome(rest);
             }
         }
         out
@@ -470,6 +476,7 @@ mod tests {
             fifo_priority: Some(80),
             mlockall: true,
             cpu: Some(1),
+            cpu_dma_latency_us: Some(0),
         };
         vec![
             (
@@ -480,6 +487,8 @@ mod tests {
                     affinity: SettingOutcome::Applied,
                     cpu: Some(1),
                     timer_slack: SettingOutcome::Applied,
+                    cpu_dma_latency: SettingOutcome::Applied,
+                    cpu_dma_latency_us: Some(0),
                 },
                 asked.clone(),
             ),
@@ -491,6 +500,8 @@ mod tests {
                     affinity: os_error(libc::EINVAL),
                     cpu: Some(1),
                     timer_slack: os_error(libc::EPERM),
+                    cpu_dma_latency: os_error(libc::EACCES),
+                    cpu_dma_latency_us: Some(0),
                 },
                 asked,
             ),
@@ -502,6 +513,8 @@ mod tests {
                     affinity: SettingOutcome::NotRequested,
                     cpu: None,
                     timer_slack: SettingOutcome::Applied,
+                    cpu_dma_latency: SettingOutcome::NotRequested,
+                    cpu_dma_latency_us: None,
                 },
                 RtSettings::default(),
             ),
