@@ -1,5 +1,6 @@
 //! Trial files written by [`TrialWriter`] decode with the independent Python readers
-//! (`mcap` + `mcap-ros2-support`), finished or cut short by a crash.
+//! (`mcap` + `mcap-ros2-support`, and `rosbags` with its own message parser and CDR), finished
+//! or cut short by a crash.
 
 #![allow(clippy::unwrap_used)]
 
@@ -198,4 +199,73 @@ fn a_file_cut_mid_chunk_recovers_its_closed_chunks_in_rust_and_python() {
         py["channels"]["/onav/control/state"]["count"].as_u64(),
         Some(rust.counts[Channel::ControlState.index()])
     );
+}
+
+/// `rosbags` (its own ros2msg parser, its own CDR) on a finished trial: every channel with the
+/// counts our reader gives, the types named as in the file, and the values bit for bit.
+fn rosbags_report(file: &Path) -> serde_json::Value {
+    let script = workspace().join("tests/py/read_rosbags.py");
+    let out = std::process::Command::new(python())
+        .arg(&script)
+        .arg(file)
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "read_rosbags.py failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn rosbags_decodes_every_channel_of_a_finished_trial_as_our_reader_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_trial(dir.path(), 300, &WriterOptions::default());
+    let ours = read_trial(&path).unwrap();
+    let r = rosbags_report(&path);
+    let ch = &r["channels"];
+    for channel in Channel::ALL {
+        let n = ours.counts[channel.index()];
+        if n == 0 {
+            continue;
+        }
+        let topic = channel.topic();
+        assert_eq!(ch[topic]["count"], n, "{topic}: {}", ch[topic]);
+        assert_eq!(ch[topic]["msgtype"], channel.schema_name(), "{topic}");
+        assert_eq!(ch[topic]["log_times_ascending"], true, "{topic}");
+    }
+    assert_eq!(ch["/onav/control/goal"]["count"], 300);
+    // NavState, the last: the law's floats exactly, the governor's fields too.
+    let s = &ch["/onav/control/state"]["last"];
+    let want = &ours.states[299];
+    assert_eq!(s["seq"], want.seq);
+    for (name, value) in [
+        ("z", want.z),
+        ("u", want.u),
+        ("chi", want.chi),
+        ("phi", want.phi),
+        ("tanh_z", want.tanh_z),
+        ("speed_scale", want.speed_scale),
+    ] {
+        assert_eq!(
+            f64_of(&s[name]).to_bits(),
+            value.to_bits(),
+            "NavState.{name}"
+        );
+    }
+    // What the robot was sent: /cmd_vel from SentCommand.
+    let t = &ch["/cmd_vel"]["last"];
+    let sent = &ours.sent[299];
+    assert_eq!(f64_of(&t["linear"]["x"]).to_bits(), sent.v.to_bits());
+    assert_eq!(f64_of(&t["angular"]["z"]).to_bits(), sent.omega.to_bits());
+    // /tf: one transform per tracked body, named.
+    let tf = &ch["/tf"]["first"]["transforms"];
+    assert_eq!(tf[0]["child_frame_id"], "jackal");
+    assert_eq!(tf[1]["child_frame_id"], "human_1");
+    // MocapFrame's bodies and names, TrialEvent's text.
+    let f = &ch["/onav/mocap/frames"]["first"];
+    assert_eq!(f["bodies"][1]["name"], "human_1");
+    assert_eq!(ch["/onav/trial/events"]["last"]["reason"], "done");
 }
