@@ -1,4 +1,5 @@
-//! Temporary: resim of one file N times in one process (the best and median of resim's own time).
+//! Resim of one file N times in one process (default 200): the best and median of resim's own
+//! wall time, warm (README, Figures, Resim).
 fn main() {
     let mut args = std::env::args().skip(1);
     let path = std::path::PathBuf::from(args.next().expect("file"));
