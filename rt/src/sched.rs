@@ -552,7 +552,10 @@ mod tests {
         // Root may hold it; anyone else is refused by the device's permissions, and says so.
         match &report.cpu_dma_latency {
             SettingOutcome::Applied => {
-                assert!(PM_QOS.lock().unwrap().is_some(), "held while the process runs")
+                assert!(
+                    PM_QOS.lock().unwrap().is_some(),
+                    "held while the process runs"
+                )
             }
             SettingOutcome::Refused(e) => assert!(line.contains(e.as_str()), "{line}"),
             SettingOutcome::NotRequested => panic!("asked for: {line}"),
