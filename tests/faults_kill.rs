@@ -331,12 +331,43 @@ fn kill_9_logger_leaves_the_loop_alone_keeps_its_flushed_messages_and_the_launch
         .timings
         .values()
         .any(|t| t.deadline_ns > killed_at + WINDOW_NS));
-    assert_eq!(
-        probe.events_of(TrialEventKind::FailsafeEntered).len(),
-        0,
-        "{:?}",
-        probe.event_log
-    );
+    // No failsafe either, unless the source itself was late: on a loaded 2-core machine the
+    // sim can stall past stale_after (it counts frames sent over a period late), and then the
+    // watchdog must trip, whatever the logger does. Such a failsafe is left within 0.5 s.
+    let entered = probe.events_of(TrialEventKind::FailsafeEntered);
+    if !entered.is_empty() {
+        let sim_line = onav
+            .stdout()
+            .all()
+            .iter()
+            .chain(onav.stderr().all().iter())
+            .find(|l| l.contains("onav-sim live:"))
+            .cloned()
+            .unwrap_or_default();
+        let late: u64 = sim_line
+            .split(", ")
+            .find_map(|part| part.strip_suffix(" late frames"))
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0);
+        assert!(
+            late > 0,
+            "the loop went to failsafe while the sim sent every frame on time: {:?}\n{sim_line}",
+            probe.event_log
+        );
+        let left = probe.events_of(TrialEventKind::FailsafeLeft);
+        for e in &entered {
+            assert!(
+                left.iter()
+                    .any(|l| l.stamp_ns >= e.stamp_ns && l.stamp_ns - e.stamp_ns < 500_000_000),
+                "a failsafe not left within 0.5 s: {:?}",
+                probe.event_log
+            );
+        }
+        println!(
+            "the sim was late ({late} frames over a period late): {} brief failsafe(s) on stale input",
+            entered.len()
+        );
+    }
     let (before, after) = (before.overruns, after.overruns);
 
     // Two files: the killed logger's (unfinished) and the restarted one's (finished).
