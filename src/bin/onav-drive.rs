@@ -40,36 +40,12 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG)),
-        )
-        .with_writer(std::io::stderr)
-        // A closed stderr (the launcher gone) must not panic the process in the middle of its
-        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
-        .log_internal_errors(false)
-        .init();
+    onav::cli::init_tracing(DEFAULT_LOG);
     let args = Args::parse();
     if args.check {
-        return match checked(&args) {
-            Ok(_) => {
-                println!("ok");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                let _ = writeln!(std::io::stderr(), "onav-drive: {e:#}");
-                ExitCode::from(2)
-            }
-        };
+        return onav::cli::check_exit("onav-drive", checked(&args));
     }
-    match main_inner(args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            let _ = writeln!(std::io::stderr(), "onav-drive: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    onav::cli::run_exit("onav-drive", main_inner(args))
 }
 
 /// The table, validated and enabled.

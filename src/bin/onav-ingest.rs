@@ -53,36 +53,12 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        // A closed stderr (the launcher gone) must not panic the process in the middle of its
-        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
-        .log_internal_errors(false)
-        .init();
+    onav::cli::init_tracing("info");
     let args = Args::parse();
     if args.check {
-        return match checked(&args) {
-            Ok(_) => {
-                println!("ok");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                let _ = writeln!(std::io::stderr(), "onav-ingest: {e:#}");
-                ExitCode::from(2)
-            }
-        };
+        return onav::cli::check_exit("onav-ingest", checked(&args));
     }
-    match main_inner(args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            let _ = writeln!(std::io::stderr(), "onav-ingest: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    onav::cli::run_exit("onav-ingest", main_inner(args))
 }
 
 /// The config with the flags over it, validated.

@@ -29,7 +29,7 @@ use anyhow::Context;
 use clap::Parser;
 use onav_logger::run::{run, LoggerConfig, LoggerEvent};
 use onav_logger::{Compression, LoggerTable, TrialMeta, TrialSummary};
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
@@ -156,35 +156,16 @@ fn print_summary(tag: &str, summary: &TrialSummary) {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        // A closed stderr (the launcher gone) must not panic the process in the middle of its
-        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
-        .log_internal_errors(false)
-        .with_ansi(std::io::stderr().is_terminal())
-        .init();
+    onav::cli::init_tracing("info");
     let args = Args::parse();
     if args.check {
-        return match checked(&args) {
-            Ok(_) => {
-                println!("ok");
-                std::process::ExitCode::SUCCESS
-            }
-            Err(e) => {
-                let _ = writeln!(std::io::stderr(), "onav-logger: {}", error_text(&e));
-                std::process::ExitCode::from(2)
-            }
-        };
+        return onav::cli::check_exit("onav-logger", checked(&args).map_err(|e| error_text(&e)));
     }
     match real_main(args) {
         Ok(true) => std::process::ExitCode::SUCCESS,
         Ok(false) => std::process::ExitCode::from(2),
         Err(e) => {
-            let _ = writeln!(std::io::stderr(), "onav-logger: {}", error_text(&e));
+            onav::cli::say_error("onav-logger", error_text(&e));
             std::process::ExitCode::from(1)
         }
     }

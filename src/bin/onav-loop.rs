@@ -95,34 +95,10 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        // A closed stderr (the launcher gone) must not panic the process in the middle of its
-        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
-        .log_internal_errors(false)
-        .init();
+    onav::cli::init_tracing("info");
     let args = Args::parse();
     if args.check {
-        return match checked(&args) {
-            Ok(_) => {
-                println!("ok");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                let _ = writeln!(std::io::stderr(), "onav-loop: {e:#}");
-                ExitCode::from(2)
-            }
-        };
+        return onav::cli::check_exit("onav-loop", checked(&args));
     }
-    match run(args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            let _ = writeln!(std::io::stderr(), "onav-loop: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    onav::cli::run_exit("onav-loop", run(args))
 }

@@ -42,35 +42,19 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        // A closed stderr (the launcher gone) must not panic the process in the middle of its
-        // stop: tracing-subscriber would report the failed write with `eprintln!`, which panics.
-        .log_internal_errors(false)
-        .init();
+    onav::cli::init_tracing("info");
     let args = Args::parse();
     let table = match checked(&args) {
         Ok(table) => table,
         Err(e) => {
-            let _ = writeln!(std::io::stderr(), "onav-view: {e:#}");
+            onav::cli::say_error("onav-view", e);
             return ExitCode::from(2);
         }
     };
     if args.check {
-        println!("ok");
-        return ExitCode::SUCCESS;
+        return onav::cli::check_exit("onav-view", Ok::<_, anyhow::Error>(table));
     }
-    match serve(table) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            let _ = writeln!(std::io::stderr(), "onav-view: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    onav::cli::run_exit("onav-view", serve(table))
 }
 
 /// The `[view]` table with the flags applied, validated.
