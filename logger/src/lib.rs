@@ -62,6 +62,7 @@ pub mod read;
 pub mod recover;
 pub mod run;
 pub mod schema;
+pub mod subscribe;
 pub mod writer;
 
 pub use meta::{AttachedFile, TrialMeta, TrialStart};

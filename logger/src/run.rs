@@ -26,10 +26,11 @@
 use crate::meta::TrialMeta;
 use crate::options::{LoggerTable, WriterOptions};
 use crate::schema::{Channel, Sample};
+use crate::subscribe::PayloadSubscribers;
 use crate::writer::{FinishError, TrialSummary, TrialWriter, WriteError};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
-use onav_bus::ipc::{waitset, Bus, BusError, CallbackProgression, Subscriber};
-use onav_bus::{Payload, TrialEventKind};
+use onav_bus::ipc::{waitset, Bus, BusError};
+use onav_bus::TrialEventKind;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
@@ -135,75 +136,6 @@ pub struct RunReport {
     pub bus_gaps: [u64; Channel::COUNT],
 }
 
-/// The subscribers, one per payload channel.
-struct Subscribers {
-    mocap: Subscriber<onav_bus::MocapFrame>,
-    cmd: Subscriber<onav_bus::DriveCommand>,
-    sent: Subscriber<onav_bus::SentCommand>,
-    state: Subscriber<onav_bus::NavState>,
-    timing: Subscriber<onav_bus::TickTiming>,
-    events: Subscriber<onav_bus::TrialEvent>,
-}
-
-/// Takes every pending sample of one subscriber into the queue: each read in place in shared
-/// memory and copied once, straight into its queue entry. That one copy is the queue's: the
-/// write thread encodes at its own pace, and a subscriber may borrow only two samples at once
-/// (nor can a borrowed sample cross threads), so the sample goes back to its publisher here.
-fn drain_one<T: Payload>(
-    sub: &mut Subscriber<T>,
-    wrap: fn(T) -> Sample,
-    tx: &Sender<Sample>,
-    queue_drops: &mut [u64; Channel::COUNT],
-) -> Result<(), BusError> {
-    sub.take_notifications()?;
-    while let Some(received) = sub.try_recv_ref()? {
-        let sample = wrap(*received);
-        drop(received);
-        if let Err(TrySendError::Full(s) | TrySendError::Disconnected(s)) = tx.try_send(sample) {
-            queue_drops[s.channel().index()] += 1;
-        }
-    }
-    Ok(())
-}
-
-impl Subscribers {
-    fn open(bus: &Bus) -> Result<Subscribers, BusError> {
-        Ok(Subscribers {
-            mocap: bus.mocap_subscriber()?,
-            cmd: bus.cmd_subscriber()?,
-            sent: bus.sent_subscriber()?,
-            state: bus.state_subscriber()?,
-            timing: bus.timing_subscriber()?,
-            events: bus.events_subscriber()?,
-        })
-    }
-
-    fn drain(
-        &mut self,
-        tx: &Sender<Sample>,
-        drops: &mut [u64; Channel::COUNT],
-    ) -> Result<(), BusError> {
-        drain_one(&mut self.mocap, Sample::Mocap, tx, drops)?;
-        drain_one(&mut self.cmd, Sample::Cmd, tx, drops)?;
-        drain_one(&mut self.sent, Sample::Sent, tx, drops)?;
-        drain_one(&mut self.state, Sample::State, tx, drops)?;
-        drain_one(&mut self.timing, Sample::Timing, tx, drops)?;
-        drain_one(&mut self.events, Sample::Event, tx, drops)?;
-        Ok(())
-    }
-
-    fn gaps(&self) -> [u64; Channel::COUNT] {
-        let mut g = [0; Channel::COUNT];
-        g[Channel::MocapFrames.index()] = self.mocap.gaps();
-        g[Channel::RobotCmd.index()] = self.cmd.gaps();
-        g[Channel::RobotSent.index()] = self.sent.gaps();
-        g[Channel::ControlState.index()] = self.state.gaps();
-        g[Channel::ControlTiming.index()] = self.timing.gaps();
-        g[Channel::TrialEvents.index()] = self.events.gaps();
-        g
-    }
-}
-
 /// Runs the logger until `stop` is true: opens the bus and the first file, reports
 /// [`LoggerEvent::Ready`], records, finishes the current file, and returns the totals.
 /// `on_event` is called from both threads (one at a time).
@@ -219,7 +151,7 @@ where
         Some(prefix) => Bus::open_with_prefix("onav-logger", prefix)?,
         None => Bus::open("onav-logger")?,
     };
-    let mut subs = Subscribers::open(&bus)?;
+    let mut subs = PayloadSubscribers::open(&bus)?;
     let ws = waitset()?;
     let start_ns = onav_bus::monotonic_ns();
     let first = TrialWriter::create(&config.out_dir, &config.meta, &config.writer)
@@ -254,43 +186,26 @@ where
 }
 
 /// The drain thread's loop: wake on any subscriber's event (or the poll timeout), take
-/// everything, until `stop`; then a last drain.
+/// everything into the queue (a full queue's losses counted per channel), until `stop`; then a
+/// last drain.
 fn drain_loop(
     ws: &onav_bus::ipc::WaitSet<onav_bus::ipc::IpcService>,
-    subs: &mut Subscribers,
+    subs: &mut PayloadSubscribers,
     tx: &Sender<Sample>,
     queue_drops: &mut [u64; Channel::COUNT],
     stop: &AtomicBool,
     poll: Duration,
 ) -> Result<(), RunError> {
-    fn attach_failed<E: std::fmt::Display>(e: E) -> RunError {
-        RunError::Wait(e.to_string())
-    }
-    while !stop.load(Ordering::Relaxed) {
-        {
-            // The guards borrow the listeners; they are dropped before the subscribers are
-            // borrowed mutably to receive. Notifications that arrive in between stay pending
-            // on the listener and wake the next wait at once.
-            let _g = [
-                ws.attach_notification(subs.mocap.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.cmd.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.sent.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.state.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.timing.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.events.listener())
-                    .map_err(attach_failed)?,
-            ];
-            ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, poll)
-                .map_err(|e| RunError::Wait(e.to_string()))?;
+    let mut queue = |sample: Sample| {
+        if let Err(TrySendError::Full(s) | TrySendError::Disconnected(s)) = tx.try_send(sample) {
+            queue_drops[s.channel().index()] += 1;
         }
-        subs.drain(tx, queue_drops)?;
+    };
+    while !stop.load(Ordering::Relaxed) {
+        subs.wait(ws, poll).map_err(|e| RunError::Wait(e.0))?;
+        subs.drain(&mut queue)?;
     }
-    subs.drain(tx, queue_drops)?;
+    subs.drain(&mut queue)?;
     Ok(())
 }
 

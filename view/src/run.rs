@@ -26,11 +26,11 @@ use std::time::Duration;
 
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use onav_bus::clock::WallClock;
-use onav_bus::ipc::{waitset, Bus, BusError, CallbackProgression, Subscriber};
-use onav_bus::Payload;
+use onav_bus::ipc::{waitset, Bus, BusError};
 use onav_logger::schema::{
     encode_channels, sample_stamp_ns, Channel, Sample, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
+use onav_logger::subscribe::PayloadSubscribers;
 
 use crate::config::ViewTable;
 use crate::relay::{ClientReport, Relay};
@@ -145,16 +145,6 @@ pub fn client_line(c: &ClientReport) -> String {
     )
 }
 
-/// The subscribers, one per payload channel.
-struct Subscribers {
-    mocap: Subscriber<onav_bus::MocapFrame>,
-    cmd: Subscriber<onav_bus::DriveCommand>,
-    sent: Subscriber<onav_bus::SentCommand>,
-    state: Subscriber<onav_bus::NavState>,
-    timing: Subscriber<onav_bus::TickTiming>,
-    events: Subscriber<onav_bus::TrialEvent>,
-}
-
 /// A per-topic rate cap: on average at most one message per `min_gap_ns` of publish stamps
 /// (each passing message moves the next allowed stamp one gap on, so a 100 Hz topic capped at
 /// 30 Hz passes 30 a second, not every fourth; after a silence it starts afresh, no burst).
@@ -236,53 +226,6 @@ impl Outlet {
     }
 }
 
-fn drain_one<T: Payload + Default>(
-    sub: &mut Subscriber<T>,
-    wrap: fn(T) -> Sample,
-    outlet: &mut Outlet,
-) -> Result<(), BusError> {
-    sub.take_notifications()?;
-    let mut value = T::default();
-    while sub.try_recv_into(&mut value)? {
-        outlet.serve(&wrap(value));
-    }
-    Ok(())
-}
-
-impl Subscribers {
-    fn open(bus: &Bus) -> Result<Subscribers, BusError> {
-        Ok(Subscribers {
-            mocap: bus.mocap_subscriber()?,
-            cmd: bus.cmd_subscriber()?,
-            sent: bus.sent_subscriber()?,
-            state: bus.state_subscriber()?,
-            timing: bus.timing_subscriber()?,
-            events: bus.events_subscriber()?,
-        })
-    }
-
-    fn drain(&mut self, outlet: &mut Outlet) -> Result<(), BusError> {
-        drain_one(&mut self.mocap, Sample::Mocap, outlet)?;
-        drain_one(&mut self.cmd, Sample::Cmd, outlet)?;
-        drain_one(&mut self.sent, Sample::Sent, outlet)?;
-        drain_one(&mut self.state, Sample::State, outlet)?;
-        drain_one(&mut self.timing, Sample::Timing, outlet)?;
-        drain_one(&mut self.events, Sample::Event, outlet)?;
-        Ok(())
-    }
-
-    fn gaps(&self) -> [u64; CHANNELS] {
-        let mut g = [0; CHANNELS];
-        g[Channel::MocapFrames.index()] = self.mocap.gaps();
-        g[Channel::RobotCmd.index()] = self.cmd.gaps();
-        g[Channel::RobotSent.index()] = self.sent.gaps();
-        g[Channel::ControlState.index()] = self.state.gaps();
-        g[Channel::ControlTiming.index()] = self.timing.gaps();
-        g[Channel::TrialEvents.index()] = self.events.gaps();
-        g
-    }
-}
-
 /// Runs the viewer until `stop` is true: opens the bus, starts the SDK's server and the relay,
 /// reports [`ViewEvent::Ready`], serves, and returns the totals.
 pub fn run<F>(config: &ViewConfig, stop: &AtomicBool, on_event: F) -> Result<ViewReport, ViewError>
@@ -295,7 +238,7 @@ where
         Some(prefix) => Bus::open_with_prefix("onav-view", prefix)?,
         None => Bus::open("onav-view")?,
     };
-    let mut subs = Subscribers::open(&bus)?;
+    let mut subs = PayloadSubscribers::open(&bus)?;
     let ws = waitset()?;
 
     // The SDK's server on a loopback port of its own; clients reach it through the relay.
@@ -370,40 +313,20 @@ where
     })
 }
 
+/// Wakes on any subscriber's event (or the poll timeout) and serves everything pending, until
+/// `stop`; then a last drain.
 fn drain_loop(
     ws: &onav_bus::ipc::WaitSet<onav_bus::ipc::IpcService>,
-    subs: &mut Subscribers,
+    subs: &mut PayloadSubscribers,
     outlet: &mut Outlet,
     stop: &AtomicBool,
     poll: Duration,
 ) -> Result<(), ViewError> {
-    fn attach_failed<E: std::fmt::Display>(e: E) -> ViewError {
-        ViewError::Wait(e.to_string())
-    }
     while !stop.load(Ordering::Relaxed) {
-        {
-            // As the logger's drain: the guards borrow the listeners and are dropped before the
-            // subscribers are borrowed mutably to receive.
-            let _g = [
-                ws.attach_notification(subs.mocap.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.cmd.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.sent.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.state.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.timing.listener())
-                    .map_err(attach_failed)?,
-                ws.attach_notification(subs.events.listener())
-                    .map_err(attach_failed)?,
-            ];
-            ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, poll)
-                .map_err(|e| ViewError::Wait(e.to_string()))?;
-        }
-        subs.drain(outlet)?;
+        subs.wait(ws, poll).map_err(|e| ViewError::Wait(e.0))?;
+        subs.drain(|sample| outlet.serve(&sample))?;
     }
-    subs.drain(outlet)?;
+    subs.drain(|sample| outlet.serve(&sample))?;
     Ok(())
 }
 
