@@ -143,19 +143,21 @@ fn a_loop_started_after_its_source_stopped_does_not_start_on_the_history_frame()
     let config = write_file(dir.path(), "loop.toml", &loop_toml(100.0, ""));
     let mut probe = Probe::open(prefix.as_str());
     let mut publisher = probe.bus.mocap_publisher().expect("publisher");
-    // The source's last frame, then the source goes quiet; the service keeps it as history.
-    publish_aged(&mut publisher, 1, 0);
-    let last_received = monotonic_ns();
+    // The source's last frame, received twice stale_after ago (as if the source had gone quiet
+    // then: on a quiet machine the loop can start within stale_after, so the age is not left to
+    // its start-up time); the service keeps it as history.
+    publish_aged(&mut publisher, 1, 2 * STALE_AFTER_NS);
+    let last_received = monotonic_ns() - 2 * STALE_AFTER_NS;
     let mut onav_loop = start_loop(&config, prefix.as_str());
     probe.connect();
-    // The loop's subscriber is handed the history frame now; by its first tick it is at
-    // least the loop's start-up old (hundreds of ms), far beyond stale_after.
+    // The loop's subscriber is handed the history frame now; by its first tick it is older
+    // than stale_after.
     publisher.update_connections().expect("connections");
     let first = probe.cmd_until(WAIT, |_| true).expect("the loop commands");
     let first_timing = probe.timing_of(first.tick);
     assert!(
         first_timing.input_received_ns - last_received > STALE_AFTER_NS,
-        "the loop came up too fast for this test ({} ms)",
+        "the history frame was only {} ms old at the loop's first tick",
         (first_timing.input_received_ns - last_received) / 1_000_000
     );
     // Half a second of ticks: holding, zero, no trial start.
