@@ -1234,6 +1234,15 @@ pub(crate) mod tests {
             })
         }
 
+        /// The next f64, or `absent` when the data ends before it (a field added at the end).
+        fn or_absent(r: &mut CdrReader<'_>, absent: f64) -> Option<f64> {
+            if r.remaining() == 0 {
+                Some(absent)
+            } else {
+                r.f64().ok()
+            }
+        }
+
         /// The old hand-written decoder of NavState.
         pub(super) fn decode_state(data: &[u8]) -> Option<NavState> {
             let mut r = CdrReader::new(data).ok()?;
@@ -1254,36 +1263,12 @@ pub(crate) mod tests {
                 mode: r.u32().ok()?,
                 candidates: r.u32().ok()?,
                 // Files written before the live view's fields, or the governor's, end here.
-                tanh_z: if r.remaining() == 0 {
-                    0.0
-                } else {
-                    r.f64().ok()?
-                },
-                u_star: if r.remaining() == 0 {
-                    0.0
-                } else {
-                    r.f64().ok()?
-                },
-                goal_x: if r.remaining() == 0 {
-                    0.0
-                } else {
-                    r.f64().ok()?
-                },
-                goal_y: if r.remaining() == 0 {
-                    0.0
-                } else {
-                    r.f64().ok()?
-                },
-                speed_scale: if r.remaining() == 0 {
-                    1.0
-                } else {
-                    r.f64().ok()?
-                },
-                ttc: if r.remaining() == 0 {
-                    f64::INFINITY
-                } else {
-                    r.f64().ok()?
-                },
+                tanh_z: or_absent(&mut r, 0.0)?,
+                u_star: or_absent(&mut r, 0.0)?,
+                goal_x: or_absent(&mut r, 0.0)?,
+                goal_y: or_absent(&mut r, 0.0)?,
+                speed_scale: or_absent(&mut r, 1.0)?,
+                ttc: or_absent(&mut r, f64::INFINITY)?,
                 ttc_id: if r.remaining() == 0 {
                     onav_bus::NO_FOCAL
                 } else {
