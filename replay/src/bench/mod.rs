@@ -180,15 +180,8 @@ pub fn run_bench(
             &rt,
             period_ns,
         )?;
-        let rt_line = process.as_ref().and_then(|p| p.rt_line.clone());
-        if let Some(p) = process {
-            p.stop(options.timeout);
-        }
-        let logger_ran = logger.is_some();
-        let view_client = watchers.map(|w| w.stop(options.timeout));
-        if let Some(l) = logger {
-            l.stop(options.timeout);
-        }
+        let (rt_line, logger_ran, view_client) =
+            stop_started(process, logger, watchers, options.timeout);
         collector.drain()?;
         let Some(measures) = done.measures else {
             return Err(BenchError::NoTicks(prefix));
@@ -214,15 +207,8 @@ pub fn run_bench(
     let play_end = monotonic_ns();
     // The ticks up to the end of the play, then stop what we started.
     settle(&mut collector, period_ns, play_end)?;
-    let rt_line = process.as_ref().and_then(|p| p.rt_line.clone());
-    if let Some(p) = process {
-        p.stop(options.timeout);
-    }
-    let logger_ran = logger.is_some();
-    let view_client = watchers.map(|w| w.stop(options.timeout));
-    if let Some(l) = logger {
-        l.stop(options.timeout);
-    }
+    let (rt_line, logger_ran, view_client) =
+        stop_started(process, logger, watchers, options.timeout);
     collector.drain()?;
 
     let Some(measures) = LoopMeasures::of(&collector.ticks, stats.started_ns, play_end, period_ns)
@@ -249,6 +235,31 @@ pub fn run_bench(
         windows: None,
     };
     Ok(measured.into_run(options, (!options.attach).then_some(prefix)))
+}
+
+/// Stops what the bench started, in the stack's order: the loop (its `rt:` line kept), the
+/// watchers (what their client received), the logger last. Returns the loop's `rt:` line,
+/// whether a logger ran, and the watchers' client report.
+fn stop_started(
+    process: Option<processes::BenchProcess>,
+    logger: Option<processes::BenchProcess>,
+    watchers: Option<processes::Watchers>,
+    timeout: std::time::Duration,
+) -> (
+    Option<String>,
+    bool,
+    Option<Result<onav_view::client::Received, String>>,
+) {
+    let rt_line = process.as_ref().and_then(|p| p.rt_line.clone());
+    if let Some(p) = process {
+        p.stop(timeout);
+    }
+    let logger_ran = logger.is_some();
+    let view_client = watchers.map(|w| w.stop(timeout));
+    if let Some(l) = logger {
+        l.stop(timeout);
+    }
+    (rt_line, logger_ran, view_client)
 }
 
 /// One round of [`compare_view`]: the loop's jitter ratio (lateness over the bare timer's, p99
